@@ -1,1 +1,22 @@
-"""maif.envs."""
+"""The MAiF environment: instance generation, BFS maps, dynamics, ``MAiFEnv`` and transforms."""
+
+from __future__ import annotations
+
+from maif.envs.bfs import direction_maps, distance_maps
+from maif.envs.dynamics import ACTION_DELTAS, resolve_moves
+from maif.envs.generator import InstanceGenerator
+from maif.envs.grid import parse_map, render_map
+from maif.envs.maif_env import MAiFEnv
+from maif.envs.transforms import PreferenceTransform
+
+__all__ = [
+    "ACTION_DELTAS",
+    "InstanceGenerator",
+    "MAiFEnv",
+    "PreferenceTransform",
+    "direction_maps",
+    "distance_maps",
+    "parse_map",
+    "render_map",
+    "resolve_moves",
+]

@@ -1,0 +1,342 @@
+"""``MAiFEnv``: a batched Moving-Agents-in-Formation environment for TorchRL (DESIGN §1, §3).
+
+Batch ``[B]`` of environments, each with a group ``"agents"`` of ``M`` agents (batch
+``[B, M]``). Two modes:
+
+* **instance set** — ``MAiFEnv(instances=td_or_dir, batch_size=[B])``: at the first reset env
+  ``b`` takes instance ``b``; each later reset of an env takes the next instance not yet used,
+  wrapping around. :attr:`MAiFEnv.instance_index` says which instance each env is playing.
+* **sampled** — ``MAiFEnv(generator=InstanceGenerator(...), batch_size=[B])``: every reset
+  draws fresh instances from the generator.
+
+Partial resets go through ``"_reset"`` (a ``[B, 1]`` mask), as TorchRL's collectors send them.
+The environment never reads ``"preference"``; :class:`maif.envs.PreferenceTransform` writes it.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
+from torchrl.envs import EnvBase
+
+from maif.data.instances import load_instances, validate_instances
+from maif.envs.bfs import distance_maps
+from maif.envs.dynamics import WAIT, resolve_moves
+from maif.envs.generator import InstanceGenerator
+from maif.envs.observation import (
+    NUM_CHANNELS,
+    field_of_view,
+    layer_map,
+    mean_actions,
+    pad_distances,
+    pad_grid,
+    relative_positions,
+)
+from maif.metrics import formation_shares
+
+__all__ = ["MAiFEnv", "REWARD_MOVE", "REWARD_COLLISION", "REWARD_GOAL", "REWARD_STAY_ON_GOAL"]
+
+logger = logging.getLogger(__name__)
+
+REWARD_MOVE = -0.075
+REWARD_COLLISION = -0.5
+REWARD_GOAL = 3.0
+REWARD_STAY_ON_GOAL = 0.0
+_NO_SWITCH = torch.iinfo(torch.int64).max
+
+
+class MAiFEnv(EnvBase):
+    """Batched MAiF environment.
+
+    Args:
+        instances: an instance set (``TensorDict [N]``) or a directory written by
+            :func:`maif.data.save_instances`. Exclusive with ``generator``.
+        generator: an :class:`~maif.envs.InstanceGenerator` with a fixed agent count (or pass
+            ``num_agents``).
+        batch_size: ``[B]`` (or an int).
+        num_agents: agent count in sampled mode when the generator has a range.
+        fov: odd field-of-view size ``L >= 3`` (default 9).
+        max_steps: truncation horizon (default 256).
+        device: where the state and the tensordicts live.
+        seed: optional seed (see :meth:`set_seed`).
+
+    Example:
+        >>> from maif.envs import InstanceGenerator, MAiFEnv
+        >>> env = MAiFEnv(generator=InstanceGenerator(16, 4, 5, seed=0), batch_size=[2])
+        >>> td = env.rollout(3)
+        >>> td["agents", "observation"].shape, td["next", "agents", "reward"].shape
+        (torch.Size([2, 3, 5, 6, 9, 9]), torch.Size([2, 3, 5, 2]))
+    """
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        instances: TensorDictBase | str | Path | None = None,
+        *,
+        generator: InstanceGenerator | None = None,
+        batch_size: torch.Size | list[int] | int = (1,),
+        num_agents: int | None = None,
+        fov: int = 9,
+        max_steps: int = 256,
+        device: torch.device | str = "cpu",
+        seed: int | None = None,
+    ) -> None:
+        if isinstance(batch_size, int):
+            batch_size = [batch_size]
+        batch_size = torch.Size(batch_size)
+        if len(batch_size) != 1 or batch_size[0] < 1:
+            raise ValueError(f"batch_size must be [B] with B >= 1, got {list(batch_size)}")
+        if (instances is None) == (generator is None):
+            raise ValueError("give exactly one of instances= (a set or directory) or generator=")
+        if not isinstance(fov, int) or fov < 3 or fov % 2 == 0:
+            raise ValueError(f"field of view must be an odd int >= 3, got {fov!r}")
+        if max_steps < 1:
+            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        super().__init__(device=device, batch_size=batch_size)
+        self.fov = fov
+        self.max_steps = int(max_steps)
+        self._pad = fov // 2 + 1
+        self.generator = generator
+        if instances is not None:
+            if isinstance(instances, (str, Path)):
+                instances = load_instances(instances)
+            else:
+                validate_instances(instances)
+            self.instances = instances.to(self.device)
+            self.num_agents = int(self.instances["starts"].shape[1])
+            self.H, self.W = self.instances["grid"].shape[-2:]
+            self.dynamic = "goals_switch" in self.instances.keys()
+            self._cursor: int | None = None
+        else:
+            M = num_agents if num_agents is not None else generator.num_agents
+            if not isinstance(M, int):
+                raise ValueError(
+                    f"the generator samples agent counts in {generator.num_agents}; a batched "
+                    "env needs one: pass num_agents="
+                )
+            self.instances = None
+            self.num_agents = M
+            self.H = self.W = generator.max_map_size
+            self.dynamic = generator.dynamic
+        self._make_specs()
+        self._alloc_state()
+        if seed is not None:
+            self.set_seed(seed)
+
+    # ------------------------------------------------------------------ specs
+    def _make_specs(self) -> None:
+        B, M, L, dev = self.batch_size[0], self.num_agents, self.fov, self.device
+        bm = (B, M)
+        self.observation_spec = Composite(
+            agents=Composite(
+                observation=Bounded(0, 1, (*bm, NUM_CHANNELS, L, L), dtype=torch.uint8, device=dev),
+                relative_position=Unbounded((*bm, M, 4), dtype=torch.float32, device=dev),
+                mean_action=Bounded(0.0, 1.0, (*bm, 5), dtype=torch.float32, device=dev),
+                position=Unbounded((*bm, 2), dtype=torch.int64, device=dev),
+                goal=Unbounded((*bm, 2), dtype=torch.int64, device=dev),
+                shape=bm,
+                device=dev,
+            ),
+            formation_deviation=Unbounded((B, 1), dtype=torch.float32, device=dev),
+            shape=(B,),
+            device=dev,
+        )
+        self.action_spec = Composite(
+            agents=Composite(action=OneHot(5, (*bm, 5), device=dev), shape=bm, device=dev),
+            shape=(B,),
+            device=dev,
+        )
+        self.reward_spec = Composite(
+            agents=Composite(
+                reward=Unbounded((*bm, 2), dtype=torch.float32, device=dev), shape=bm, device=dev
+            ),
+            shape=(B,),
+            device=dev,
+        )
+
+        def flag(*shape):
+            return Categorical(2, (*shape, 1), dtype=torch.bool, device=dev)
+
+        self.done_spec = Composite(
+            done=flag(B),
+            terminated=flag(B),
+            truncated=flag(B),
+            agents=Composite(done=flag(*bm), terminated=flag(*bm), shape=bm, device=dev),
+            shape=(B,),
+            device=dev,
+        )
+
+    def _alloc_state(self) -> None:
+        B, M, dev = self.batch_size[0], self.num_agents, self.device
+        p = self._pad
+        self.grid = torch.ones(B, self.H, self.W, dtype=torch.bool, device=dev)
+        self._grid_padded = pad_grid(self.grid, p)
+        self.position = torch.zeros(B, M, 2, dtype=torch.int64, device=dev)
+        self.goal = torch.zeros(B, M, 2, dtype=torch.int64, device=dev)
+        self.goals_switch = torch.zeros(B, M, 2, dtype=torch.int64, device=dev)
+        self.switch_step = torch.full((B,), _NO_SWITCH, dtype=torch.int64, device=dev)
+        self.step_count = torch.zeros(B, dtype=torch.int64, device=dev)
+        self._dist_padded = torch.full(
+            (B, M, self.H + 2 * p, self.W + 2 * p), -1, dtype=torch.int32, device=dev
+        )
+        self._mean_action = torch.zeros(B, M, 5, dtype=torch.float32, device=dev)
+        #: index of the instance each env plays (instance-set mode; -1 when sampled)
+        self.instance_index = torch.full((B,), -1, dtype=torch.int64, device=dev)
+
+    # ------------------------------------------------------------------ seeding
+    def _set_seed(self, seed: int | None) -> None:
+        if self.generator is not None:
+            self.generator.manual_seed(seed)
+
+    def rewind(self) -> None:
+        """Instance-set mode: make the next reset start again from instance 0."""
+        self._cursor = None
+
+    # ------------------------------------------------------------------ reset
+    def _next_instances(self, envs: torch.Tensor) -> TensorDictBase:
+        k = int(envs.numel())
+        if self.instances is not None:
+            N = self.instances.shape[0]
+            if self._cursor is None:
+                ids = envs % N
+                self._cursor = int(self.batch_size[0])
+            else:
+                ids = torch.arange(self._cursor, self._cursor + k, device=self.device) % N
+                self._cursor += k
+            self.instance_index[envs] = ids
+            return self.instances[ids]
+        td = self.generator.sample(k, num_agents=self.num_agents).to(self.device)
+        h, w = td["grid"].shape[-2:]
+        if (h, w) != (self.H, self.W):
+            grid = torch.ones(k, self.H, self.W, dtype=torch.bool, device=self.device)
+            grid[:, :h, :w] = td["grid"]
+            td.set("grid", grid)  # padding with obstacles changes nothing
+        return td
+
+    def _load(self, envs: torch.Tensor, inst: TensorDictBase) -> None:
+        p = self._pad
+        self.grid[envs] = inst["grid"]
+        self._grid_padded[envs] = pad_grid(inst["grid"], p)
+        self.position[envs] = inst["starts"]
+        self.goal[envs] = inst["goals"]
+        if "goals_switch" in inst.keys():
+            self.goals_switch[envs] = inst["goals_switch"]
+            self.switch_step[envs] = inst["switch_step"]
+        self.step_count[envs] = 0
+        self._mean_action[envs] = 0.0
+        self._dist_padded[envs] = pad_distances(distance_maps(inst["grid"], inst["goals"]), p)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        B = self.batch_size[0]
+        mask = None
+        if tensordict is not None:
+            mask = tensordict.get("_reset", None)
+            if mask is None:
+                agent_mask = tensordict.get(("agents", "_reset"), None)
+                if agent_mask is not None:
+                    mask = agent_mask.reshape(B, -1).any(-1)
+        if mask is None:
+            envs = torch.arange(B, device=self.device)
+        else:
+            envs = mask.reshape(B).nonzero().squeeze(-1)
+        if envs.numel():
+            self._load(envs, self._next_instances(envs))
+        out = self._observe()
+        zeros = torch.zeros(B, 1, dtype=torch.bool, device=self.device)
+        out.update({"done": zeros, "terminated": zeros.clone(), "truncated": zeros.clone()})
+        out["agents"].update(
+            {
+                "done": zeros.new_zeros(B, self.num_agents, 1),
+                "terminated": zeros.new_zeros(B, self.num_agents, 1),
+            }
+        )
+        return out
+
+    # ------------------------------------------------------------------ step
+    def _action_index(self, tensordict: TensorDictBase) -> torch.Tensor:
+        action = tensordict.get(("agents", "action"), None)
+        if action is None:
+            raise ValueError("the step tensordict has no ('agents', 'action') entry")
+        shape = (self.batch_size[0], self.num_agents, 5)
+        if tuple(action.shape) != shape:
+            raise ValueError(
+                f"('agents', 'action') must be one-hot of shape {list(shape)}, got "
+                f"{list(action.shape)}"
+            )
+        bad = action.to(torch.int64).sum(-1) != 1
+        if bool(bad.any()):
+            b, i = bad.nonzero()[0].tolist()
+            raise ValueError(f"action of agent {i} in env {b} is not one-hot: {action[b, i]}")
+        return action.to(torch.int64).argmax(-1)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        a = self._action_index(tensordict)
+        new, collided = resolve_moves(self.grid, self.position, a)
+        self.position = new
+        self.step_count += 1
+        if self.dynamic:
+            self._maybe_switch()
+        onehot = torch.nn.functional.one_hot(a, 5).to(torch.float32)
+        self._mean_action = mean_actions(new, onehot, self.fov)
+
+        on_goal = (new == self.goal).all(-1)  # [B, M]
+        all_on_goal = on_goal.all(-1, keepdim=True)  # [B, 1]
+        c = torch.full(on_goal.shape, REWARD_MOVE, device=self.device)
+        c = c.masked_fill((a == WAIT) & on_goal, REWARD_STAY_ON_GOAL)
+        c = c.masked_fill(collided, REWARD_COLLISION)
+        c = torch.where(all_on_goal, torch.full_like(c, REWARD_GOAL), c)
+        shares = formation_shares(new, self.goal)
+        reward = torch.stack([c, -shares], dim=-1)
+
+        pending = (self.step_count < self.switch_step)[:, None]
+        terminated = all_on_goal & ~pending
+        truncated = (self.step_count >= self.max_steps)[:, None] & ~terminated
+        done = terminated | truncated
+        out = self._observe(shares)
+        out.set(("agents", "reward"), reward)
+        out.update({"done": done, "terminated": terminated, "truncated": truncated})
+        M = self.num_agents
+        out["agents"].update(
+            {
+                "done": done[:, None].expand(-1, M, 1).clone(),
+                "terminated": terminated[:, None].expand(-1, M, 1).clone(),
+            }
+        )
+        return out
+
+    def _maybe_switch(self) -> None:
+        now = (self.step_count == self.switch_step).nonzero().squeeze(-1)
+        if now.numel() == 0:
+            return
+        self.goal[now] = self.goals_switch[now]
+        dist = distance_maps(self.grid[now], self.goal[now])
+        self._dist_padded[now] = pad_distances(dist, self._pad)
+
+    # ------------------------------------------------------------------ observation
+    def _observe(self, shares: torch.Tensor | None = None) -> TensorDictBase:
+        B, M = self.batch_size[0], self.num_agents
+        layer = layer_map(self._grid_padded, self.position, self._pad)
+        obs = field_of_view(layer, self._dist_padded, self.position, self.fov)
+        if shares is None:
+            shares = formation_shares(self.position, self.goal)
+        agents = TensorDict(
+            {
+                "observation": obs,
+                "relative_position": relative_positions(self.position, self.goal),
+                "mean_action": self._mean_action.clone(),
+                "position": self.position.clone(),
+                "goal": self.goal.clone(),
+            },
+            batch_size=[B, M],
+            device=self.device,
+        )
+        return TensorDict(
+            {"agents": agents, "formation_deviation": shares.sum(-1, keepdim=True)},
+            batch_size=[B],
+            device=self.device,
+        )
