@@ -5,7 +5,7 @@ from __future__ import annotations
 from maif.envs.bfs import direction_maps, distance_maps
 from maif.envs.dynamics import ACTION_DELTAS, resolve_moves
 from maif.envs.generator import InstanceGenerator
-from maif.envs.grid import parse_map, render_map
+from maif.envs.grid import instances_from_maps, parse_actions, parse_map, render_map
 from maif.envs.maif_env import MAiFEnv
 from maif.envs.transforms import PreferenceTransform
 
@@ -16,6 +16,8 @@ __all__ = [
     "PreferenceTransform",
     "direction_maps",
     "distance_maps",
+    "instances_from_maps",
+    "parse_actions",
     "parse_map",
     "render_map",
     "resolve_moves",

@@ -17,7 +17,10 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["parse_map", "render_map"]
+__all__ = ["ACTION_LETTERS", "instances_from_maps", "parse_actions", "parse_map", "render_map"]
+
+#: Letters of the five actions in scripted tests: up, down, left, right, wait.
+ACTION_LETTERS = "UDLRW"
 
 
 def parse_map(text: str) -> dict[str, torch.Tensor]:
@@ -73,3 +76,41 @@ def render_map(grid: torch.Tensor, positions: torch.Tensor, goals: torch.Tensor 
     for i, (r, c) in enumerate(positions.tolist()):
         chars[r][c] = chr(ord("a") + i)
     return "\n".join("".join(row) for row in chars)
+
+
+def instances_from_maps(*texts: str, **kwargs):
+    """An instance set ``[N]`` with one instance per string map (all of the same size).
+
+    Keyword arguments (``goals_switch``, ``switch_step``, ``validate``) go to
+    :func:`maif.data.make_instance_set`.
+
+    Example:
+        >>> instances_from_maps("a.A", "A.a")["starts"].tolist()
+        [[[0, 0]], [[0, 2]]]
+    """
+    from maif.data.instances import make_instance_set
+
+    maps = [parse_map(t) for t in texts]
+    shapes = {tuple(m["grid"].shape) for m in maps} | {tuple(m["starts"].shape) for m in maps}
+    if len(shapes) != 2:
+        raise ValueError(f"all maps must share the map size and agent count, got {shapes}")
+    return make_instance_set(
+        torch.stack([m["grid"] for m in maps]),
+        torch.stack([m["starts"] for m in maps]),
+        torch.stack([m["goals"] for m in maps]),
+        **kwargs,
+    )
+
+
+def parse_actions(*moves: str) -> torch.Tensor:
+    """One-hot actions ``[B, M, 5]`` bool from one string per env over ``U D L R W``.
+
+    Example:
+        >>> parse_actions("RW").int().tolist()
+        [[[0, 0, 0, 1, 0], [0, 0, 0, 0, 1]]]
+    """
+    bad = [ch for m in moves for ch in m if ch not in ACTION_LETTERS]
+    if bad:
+        raise ValueError(f"unknown action letter {bad[0]!r}; use one of {ACTION_LETTERS}")
+    idx = torch.tensor([[ACTION_LETTERS.index(ch) for ch in m] for m in moves])
+    return torch.nn.functional.one_hot(idx, 5).bool()

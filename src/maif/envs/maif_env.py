@@ -46,7 +46,7 @@ REWARD_MOVE = -0.075
 REWARD_COLLISION = -0.5
 REWARD_GOAL = 3.0
 REWARD_STAY_ON_GOAL = 0.0
-_NO_SWITCH = torch.iinfo(torch.int64).max
+_NO_SWITCH = 0  # switch_step of an env without a switch: never reached, never pending
 
 
 class MAiFEnv(EnvBase):
@@ -227,6 +227,8 @@ class MAiFEnv(EnvBase):
         if "goals_switch" in inst.keys():
             self.goals_switch[envs] = inst["goals_switch"]
             self.switch_step[envs] = inst["switch_step"]
+        else:
+            self.switch_step[envs] = _NO_SWITCH
         self.step_count[envs] = 0
         self._mean_action[envs] = 0.0
         self._dist_padded[envs] = pad_distances(distance_maps(inst["grid"], inst["goals"]), p)

@@ -1,1 +1,39 @@
-"""maif.modules."""
+"""maif.modules: the MFC-EQ Q-network and its preference-conditioned policies."""
+
+from __future__ import annotations
+
+from maif.modules.policies import (
+    BoltzmannExploration,
+    EpsilonGreedy,
+    GreedyAction,
+    Scalarize,
+    make_mfq_policy,
+    scalarize,
+)
+from maif.modules.qnet import (
+    MFQNetwork,
+    MFQStateEncoder,
+    MLPStateEncoder,
+    ObservationEncoder,
+    PreferenceConditionedHead,
+    RelativePositionEncoder,
+    check_preference,
+    make_mfq_value_network,
+)
+
+__all__ = [
+    "BoltzmannExploration",
+    "EpsilonGreedy",
+    "GreedyAction",
+    "MFQNetwork",
+    "MFQStateEncoder",
+    "MLPStateEncoder",
+    "ObservationEncoder",
+    "PreferenceConditionedHead",
+    "RelativePositionEncoder",
+    "Scalarize",
+    "check_preference",
+    "make_mfq_policy",
+    "make_mfq_value_network",
+    "scalarize",
+]

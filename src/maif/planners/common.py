@@ -12,7 +12,7 @@ Example:
     ...     a.A
     ...     ...
     ... ''')
-    >>> inst.num_agents, inst.graph.dist(inst.goals[0])[inst.graph.cell(0, 0)]
+    >>> inst.num_agents, inst.graph.dist(inst.goal_cells[0])[inst.graph.cell(0, 0)]
     (1, 2)
 """
 
@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
-import torch
 
 __all__ = [
     "GridGraph",
@@ -130,16 +129,29 @@ class GridGraph:
         return d
 
     def prefetch(self, goals: list[int]) -> None:
-        """Compute the distance maps of several goals in one batched BFS."""
-        from maif.envs.bfs import distance_maps
+        """Compute (and cache) the distance maps of several goals."""
+        for g in goals:
+            if g not in self._dist:
+                self._dist[g] = self._bfs(g)
 
-        todo = sorted({g for g in goals if g not in self._dist})
-        if not todo:
-            return
-        src = torch.tensor([[divmod(g, self.W) for g in todo]], dtype=torch.int64)
-        maps = distance_maps(torch.from_numpy(self.grid)[None], src)[0]
-        for g, m in zip(todo, maps.reshape(len(todo), -1).tolist(), strict=True):
-            self._dist[g] = m
+    def _bfs(self, goal: int) -> list[int]:
+        dist = [-1] * (self.H * self.W)
+        if not self.free[goal]:
+            return dist
+        moves = self.moves
+        dist[goal] = 0
+        frontier = [goal]
+        d = 0
+        while frontier:
+            d += 1
+            nxt = []
+            for v in frontier:
+                for u in moves[v]:
+                    if dist[u] < 0:
+                        dist[u] = d
+                        nxt.append(u)
+            frontier = nxt
+        return dist
 
 
 @dataclass

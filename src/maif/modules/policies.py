@@ -1,0 +1,317 @@
+"""Preference-conditioned mean-field policies built on the vector Q-network.
+
+A policy is a :class:`~tensordict.nn.TensorDictSequential`::
+
+    value network -> Scalarize (omega^T Q) -> GreedyAction -> [BoltzmannExploration | EpsilonGreedy]
+
+that reads ``MAiFEnv`` keys and writes ``("agents", "action")`` one-hot ``[B, M, A]``, so it plugs
+straight into a torchrl ``Collector``. Exploration modules act only when the exploration type is
+``RANDOM`` (the collector's default) or unset, and leave the greedy action under
+``set_exploration_type(ExplorationType.DETERMINISTIC)``. Their ``step(n)`` advances an
+annealing schedule, as with torchrl's ``EGreedyModule``.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from tensordict.utils import NestedKey
+from torchrl.envs.utils import ExplorationType, exploration_type
+
+from maif.objectives.schedules import ScheduledParameter, make_schedule
+
+__all__ = [
+    "scalarize",
+    "Scalarize",
+    "GreedyAction",
+    "BoltzmannExploration",
+    "EpsilonGreedy",
+    "make_mfq_policy",
+]
+
+ACTION_VALUE_KEY: NestedKey = ("agents", "action_value")
+SCALAR_VALUE_KEY: NestedKey = ("agents", "scalar_action_value")
+CHOSEN_VALUE_KEY: NestedKey = ("agents", "chosen_action_value")
+ACTION_KEY: NestedKey = ("agents", "action")
+PREFERENCE_KEY: NestedKey = "preference"
+
+
+def _explores() -> bool:
+    et = exploration_type()
+    return et is None or et == ExplorationType.RANDOM
+
+
+def scalarize(action_value: torch.Tensor, preference: torch.Tensor) -> torch.Tensor:
+    """``omega^T Q``: ``action_value [*B, (M,) A, K]``, ``preference [*B, (M,) K]`` -> ``[*B, (M,) A]``.
+
+    The preference is broadcast over every dim between its batch dims and the action dim.
+
+    Example:
+        >>> q = torch.ones(2, 3, 5, 2); q[..., 1] = 3.0
+        >>> scalarize(q, torch.tensor([[0.5, 0.5], [1.0, 0.0]]))[:, 0, 0].tolist()
+        [2.0, 1.0]
+    """
+    K = action_value.shape[-1]
+    if preference.shape[-1] != K:
+        raise ValueError(
+            f"preference {tuple(preference.shape)} and action_value {tuple(action_value.shape)} "
+            "disagree on the number of objectives"
+        )
+    extra = action_value.ndim - preference.ndim
+    if extra < 1:
+        raise ValueError(
+            f"preference {tuple(preference.shape)} has more dims than action_value "
+            f"{tuple(action_value.shape)} allows"
+        )
+    w = preference.reshape(*preference.shape[:-1], *([1] * extra), K).to(action_value.dtype)
+    return (action_value * w).sum(-1)
+
+
+class Scalarize(TensorDictModuleBase):
+    """Writes ``omega^T Q`` ``[B, M, A]`` from the vector action values and the preference.
+
+    Keyword Args:
+        action_value_key: vector Q-values ``[B, M, A, K]``.
+        preference_key: ``[B, K]``.
+        out_key: where ``omega^T Q`` is written.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict({"preference": torch.tensor([[0.25, 0.75]]),
+        ...     "agents": TensorDict({"action_value": torch.ones(1, 2, 5, 2)}, [1, 2])}, [1])
+        >>> Scalarize()(td)["agents", "scalar_action_value"].shape
+        torch.Size([1, 2, 5])
+    """
+
+    def __init__(
+        self,
+        *,
+        action_value_key: NestedKey = ACTION_VALUE_KEY,
+        preference_key: NestedKey = PREFERENCE_KEY,
+        out_key: NestedKey = SCALAR_VALUE_KEY,
+    ) -> None:
+        super().__init__()
+        self.in_keys = [action_value_key, preference_key]
+        self.out_keys = [out_key]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        q = tensordict.get(self.in_keys[0])
+        w = tensordict.get(self.in_keys[1])
+        tensordict.set(self.out_keys[0], scalarize(q, w))
+        return tensordict
+
+
+class GreedyAction(TensorDictModuleBase):
+    """Greedy one-hot action ``argmax_a omega^T Q`` (ties to the lowest index).
+
+    Equivalent to torchrl's ``QValueModule(action_space="one-hot")`` except that ties give a
+    strict one-hot vector (``QValueModule`` marks every tied maximum).
+
+    Keyword Args:
+        value_key: scalar action values ``[..., A]``.
+        action_key: where the one-hot action is written.
+        chosen_value_key: where ``omega^T Q`` of the chosen action ``[..., 1]`` is written.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict({"agents": TensorDict(
+        ...     {"scalar_action_value": torch.tensor([[[0., 2., 2., 1., 0.]]])}, [1, 1])}, [1])
+        >>> GreedyAction()(td)["agents", "action"].tolist()
+        [[[0, 1, 0, 0, 0]]]
+    """
+
+    def __init__(
+        self,
+        *,
+        value_key: NestedKey = SCALAR_VALUE_KEY,
+        action_key: NestedKey = ACTION_KEY,
+        chosen_value_key: NestedKey = CHOSEN_VALUE_KEY,
+    ) -> None:
+        super().__init__()
+        self.in_keys = [value_key]
+        self.out_keys = [action_key, chosen_value_key]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        v = tensordict.get(self.in_keys[0])
+        idx = v.argmax(-1)
+        action = torch.nn.functional.one_hot(idx, v.shape[-1])
+        tensordict.set(self.out_keys[0], action)
+        tensordict.set(self.out_keys[1], v.gather(-1, idx.unsqueeze(-1)))
+        return tensordict
+
+
+class _Annealed(TensorDictModuleBase):
+    """Base of exploration modules with one annealed scalar buffer."""
+
+    _param: str = ""
+
+    def _init_schedule(
+        self, init: float, end: float | None, annealing_num_steps: int, schedule: str
+    ) -> None:
+        self.register_buffer(self._param, torch.tensor(float(init)))
+        end = init if end is None else end
+        kind = "constant" if end == init else schedule
+        self._scheduler = ScheduledParameter(
+            self, self._param, make_schedule(kind, init, end, annealing_num_steps)
+        )
+
+    def step(self, frames: int = 1) -> None:
+        """Advance the annealing schedule by ``frames`` steps."""
+        self._scheduler.step(frames)
+
+
+class BoltzmannExploration(_Annealed):
+    """Samples ``a ~ softmax(beta * omega^T Q)`` per agent (paper eq. ``policy``).
+
+    Args:
+        beta_init: initial inverse temperature ``beta``.
+        beta_end: final ``beta`` (``None``: constant).
+        annealing_num_steps: steps from ``beta_init`` to ``beta_end``.
+
+    Keyword Args:
+        schedule: interpolation of ``beta`` (exponential by default: temperatures are scales).
+        value_key: scalar action values ``[..., A]``.
+        action_key: the one-hot action to overwrite.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict({"agents": TensorDict(
+        ...     {"scalar_action_value": torch.zeros(4, 3, 5)}, [4, 3])}, [4])
+        >>> explore = BoltzmannExploration(1.0, 10.0, annealing_num_steps=100)
+        >>> explore(td)["agents", "action"].sum(-1).unique().tolist()
+        [1]
+        >>> explore.step(100); float(explore.beta)
+        10.0
+    """
+
+    _param = "beta"
+
+    def __init__(
+        self,
+        beta_init: float = 1.0,
+        beta_end: float | None = None,
+        annealing_num_steps: int = 1000,
+        *,
+        schedule: Literal["linear", "exponential", "cosine"] = "exponential",
+        value_key: NestedKey = SCALAR_VALUE_KEY,
+        action_key: NestedKey = ACTION_KEY,
+    ) -> None:
+        super().__init__()
+        if beta_init < 0 or (beta_end is not None and beta_end < 0):
+            raise ValueError("beta must be >= 0")
+        self.in_keys = [value_key]
+        self.out_keys = [action_key]
+        self._init_schedule(beta_init, beta_end, annealing_num_steps, schedule)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if not _explores():
+            return tensordict
+        v = tensordict.get(self.in_keys[0])
+        logits = self.beta * v.detach().to(torch.float32)
+        idx = torch.distributions.Categorical(logits=logits).sample()
+        tensordict.set(self.out_keys[0], torch.nn.functional.one_hot(idx, v.shape[-1]))
+        return tensordict
+
+
+class EpsilonGreedy(_Annealed):
+    """Replaces each agent's action with a uniform random one with probability ``epsilon``.
+
+    Args:
+        eps_init: initial ``epsilon``.
+        eps_end: final ``epsilon`` (``None``: constant).
+        annealing_num_steps: steps from ``eps_init`` to ``eps_end``.
+
+    Keyword Args:
+        schedule: interpolation of ``epsilon``.
+        action_key: the one-hot action ``[..., A]`` to overwrite.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> a = torch.nn.functional.one_hot(torch.zeros(8, 2, dtype=torch.long), 5)
+        >>> td = TensorDict({"agents": TensorDict({"action": a}, [8, 2])}, [8])
+        >>> EpsilonGreedy(1.0)(td)["agents", "action"].shape
+        torch.Size([8, 2, 5])
+    """
+
+    _param = "epsilon"
+
+    def __init__(
+        self,
+        eps_init: float = 1.0,
+        eps_end: float | None = None,
+        annealing_num_steps: int = 1000,
+        *,
+        schedule: Literal["linear", "exponential", "cosine"] = "linear",
+        action_key: NestedKey = ACTION_KEY,
+    ) -> None:
+        super().__init__()
+        for e in (eps_init, eps_end):
+            if e is not None and not 0.0 <= e <= 1.0:
+                raise ValueError(f"epsilon must lie in [0, 1], got {e}")
+        self.in_keys = [action_key]
+        self.out_keys = [action_key]
+        self._init_schedule(eps_init, eps_end, annealing_num_steps, schedule)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if not _explores():
+            return tensordict
+        action = tensordict.get(self.in_keys[0])
+        A = action.shape[-1]
+        rand = torch.nn.functional.one_hot(
+            torch.randint(A, action.shape[:-1], device=action.device), A
+        ).to(action.dtype)
+        flip = torch.rand(action.shape[:-1], device=action.device) < self.epsilon
+        tensordict.set(self.out_keys[0], torch.where(flip.unsqueeze(-1), rand, action))
+        return tensordict
+
+
+def make_mfq_policy(
+    value_network: TensorDictModuleBase,
+    *,
+    exploration: Literal["greedy", "boltzmann", "epsilon"] = "boltzmann",
+    beta_init: float = 1.0,
+    beta_end: float | None = None,
+    eps_init: float = 0.1,
+    eps_end: float | None = None,
+    annealing_num_steps: int = 1000,
+    action_value_key: NestedKey = ACTION_VALUE_KEY,
+    preference_key: NestedKey = PREFERENCE_KEY,
+    action_key: NestedKey = ACTION_KEY,
+) -> TensorDictSequential:
+    """``value network -> Scalarize -> GreedyAction [-> exploration]`` as one policy.
+
+    Args:
+        value_network: writes vector Q-values at ``action_value_key``.
+
+    Keyword Args:
+        exploration: ``"greedy"`` (evaluation), ``"boltzmann"`` (the paper) or ``"epsilon"``.
+        beta_init, beta_end: Boltzmann inverse temperature schedule.
+        eps_init, eps_end: epsilon-greedy schedule.
+        annealing_num_steps: steps of either schedule; the last module's ``step(n)`` advances it.
+        action_value_key, preference_key, action_key: keys.
+
+    Example:
+        >>> from maif.modules import make_mfq_value_network
+        >>> policy = make_mfq_policy(make_mfq_value_network(), exploration="greedy")
+        >>> [type(m).__name__ for m in policy.module][-2:]
+        ['Scalarize', 'GreedyAction']
+    """
+    modules: list[TensorDictModuleBase] = [
+        value_network,
+        Scalarize(action_value_key=action_value_key, preference_key=preference_key),
+        GreedyAction(action_key=action_key),
+    ]
+    if exploration == "boltzmann":
+        modules.append(
+            BoltzmannExploration(beta_init, beta_end, annealing_num_steps, action_key=action_key)
+        )
+    elif exploration == "epsilon":
+        modules.append(EpsilonGreedy(eps_init, eps_end, annealing_num_steps, action_key=action_key))
+    elif exploration != "greedy":
+        raise ValueError(
+            f"unknown exploration {exploration!r}; choose 'greedy', 'boltzmann' or 'epsilon'"
+        )
+    return TensorDictSequential(*modules)

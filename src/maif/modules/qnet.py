@@ -1,0 +1,429 @@
+"""The MFC-EQ Q-network: encoders, the preference-conditioned head and their assembly.
+
+One network is shared by every agent. Each agent's vector Q-values
+``Q(s^i, a, abar^i, omega) in R^{A x K}`` are computed from its own inputs only:
+
+* ``("agents", "observation")`` ``[..., M, 6, L, L]`` uint8 -> :class:`ObservationEncoder`
+  (stacked convolutions, then a linear layer);
+* ``("agents", "relative_position")`` ``[..., M, M', 4]`` -> :class:`RelativePositionEncoder`
+  (the others rasterised into an image around the agent, convolutions, plus the best-fit
+  offset ``Delta*``). It is a sum over the other agents, so it is invariant to their order
+  and has no parameter that depends on ``M``;
+* both encodings -> linear layers -> the state ``s^i`` (``("agents", "state_embedding")``);
+* :class:`PreferenceConditionedHead`: ``[s^i, abar^i, omega]`` -> linear layers ->
+  ``[..., M, A, K]``.
+
+:func:`make_mfq_value_network` wraps the encoder and the head as two
+:class:`~tensordict.nn.TensorDictModule` in a :class:`~tensordict.nn.TensorDictSequential`, so
+that the envelope loss can encode each state once and evaluate the head under many
+preferences.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict.utils import NestedKey
+from torch import nn
+
+from maif.metrics import best_offset
+
+__all__ = [
+    "ObservationEncoder",
+    "RelativePositionEncoder",
+    "MFQStateEncoder",
+    "MLPStateEncoder",
+    "PreferenceConditionedHead",
+    "MFQNetwork",
+    "make_mfq_value_network",
+    "check_preference",
+    "symlog",
+]
+
+#: Default keys of ``MAiFEnv`` (DESIGN §3).
+OBSERVATION_KEY: NestedKey = ("agents", "observation")
+RELATIVE_POSITION_KEY: NestedKey = ("agents", "relative_position")
+MEAN_ACTION_KEY: NestedKey = ("agents", "mean_action")
+PREFERENCE_KEY: NestedKey = "preference"
+STATE_KEY: NestedKey = ("agents", "state_embedding")
+ACTION_VALUE_KEY: NestedKey = ("agents", "action_value")
+
+
+def symlog(x: torch.Tensor) -> torch.Tensor:
+    """``sign(x) * log(1 + |x|)``: keeps large offsets in a range a linear layer likes."""
+    return torch.sign(x) * torch.log1p(x.abs())
+
+
+def check_preference(preference: torch.Tensor, num_objectives: int, atol: float = 1e-4) -> None:
+    """Raise ``ValueError`` unless ``preference [..., K]`` is a point of the simplex."""
+    if preference.shape[-1] != num_objectives:
+        raise ValueError(
+            f"preference must end in a dim of size {num_objectives}, got {tuple(preference.shape)}"
+        )
+    if preference.numel() == 0:
+        return
+    if bool((preference < -atol).any()):
+        raise ValueError("preference has negative entries; omega must lie on the simplex")
+    if bool(((preference.sum(-1) - 1).abs() > atol).any()):
+        raise ValueError("preference does not sum to 1; omega must lie on the simplex")
+
+
+class ObservationEncoder(nn.Module):
+    """Stacked convolutions then a linear layer over the field of view.
+
+    Args:
+        in_channels: observation channels (6 in ``MAiFEnv``).
+        fov: side ``L`` of the square field of view (9).
+
+    Keyword Args:
+        channels: output channels of the two convolutions (the second has stride 2).
+        out_features: size of the encoding.
+
+    Example:
+        >>> enc = ObservationEncoder(6, 9)
+        >>> enc(torch.zeros(3, 4, 6, 9, 9, dtype=torch.uint8)).shape
+        torch.Size([3, 4, 128])
+    """
+
+    def __init__(
+        self,
+        in_channels: int = 6,
+        fov: int = 9,
+        *,
+        channels: tuple[int, int] = (16, 32),
+        out_features: int = 128,
+    ) -> None:
+        super().__init__()
+        self.in_channels = in_channels
+        self.fov = fov
+        c1, c2 = channels
+        self.conv = nn.Sequential(
+            nn.Conv2d(in_channels, c1, 3, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(c1, c2, 3, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Flatten(),
+        )
+        side = (fov + 1) // 2
+        self.linear = nn.Sequential(nn.Linear(c2 * side * side, out_features), nn.ReLU())
+        self.out_features = out_features
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        expected = (self.in_channels, self.fov, self.fov)
+        if observation.ndim < 3 or tuple(observation.shape[-3:]) != expected:
+            raise ValueError(
+                f"observation must be [..., {self.in_channels}, {self.fov}, {self.fov}], "
+                f"got {tuple(observation.shape)}"
+            )
+        lead = observation.shape[:-3]
+        x = observation.reshape(-1, *expected).to(torch.float32)
+        return self.linear(self.conv(x)).reshape(*lead, self.out_features)
+
+
+class RelativePositionEncoder(nn.Module):
+    """Permutation-invariant, ``M``-independent encoder of the relative-position message.
+
+    For agent ``i`` the input row is ``[p^{i,m}, g^{i,m}]`` for every listed agent ``m`` (the
+    all-zero row of ``m = i`` is recognised and skipped: two agents never share a cell). Three
+    channels of a ``(2r+1) x (2r+1)`` image centred on the agent hold the *fraction* of the other
+    agents at each relative cell: their current positions ``p^{i,m}``, their desired relative
+    positions ``g^{i,m}`` and their formation offsets ``p^{i,m} - g^{i,m}``; coordinates beyond
+    ``r`` are clipped onto the border, so far agents still show their direction. The image is
+    encoded with convolutions and concatenated with ``symlog(Delta*)`` and ``symlog(|Delta*|_1)``
+    where ``Delta* = lower-median_m(p^{i,m} - g^{i,m})`` (``maif.metrics.best_offset``, the move
+    that would cancel the agent's share ``F^i = |Delta*|_1`` of the formation deviation).
+
+    Using fractions (a mean over the others) rather than counts keeps the input scale the same
+    for 5 or 40 agents.
+
+    Args:
+        radius: half-width ``r`` of the raster.
+
+    Keyword Args:
+        channels: output channels of the two stride-2 convolutions.
+        out_features: size of the encoding.
+
+    Example:
+        >>> enc = RelativePositionEncoder()
+        >>> rel = torch.zeros(2, 3, 3, 4)
+        >>> rel[:, 0, 1] = torch.tensor([0., 2., 0., 1.])  # agent 1 as seen by agent 0
+        >>> enc(rel).shape
+        torch.Size([2, 3, 64])
+    """
+
+    num_channels = 3
+
+    def __init__(
+        self, radius: int = 5, *, channels: tuple[int, int] = (16, 32), out_features: int = 64
+    ) -> None:
+        super().__init__()
+        self.radius = radius
+        side = 2 * radius + 1
+        self.side = side
+        c1, c2 = channels
+        self.conv = nn.Sequential(
+            nn.Conv2d(self.num_channels, c1, 3, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(c1, c2, 3, stride=2, padding=1),
+            nn.ReLU(),
+            nn.Flatten(),
+        )
+        s1 = (side + 1) // 2
+        s2 = (s1 + 1) // 2
+        self.linear = nn.Sequential(nn.Linear(c2 * s2 * s2 + 3, out_features), nn.ReLU())
+        self.out_features = out_features
+
+    def rasterise(self, relative_position: torch.Tensor) -> torch.Tensor:
+        """The ``[..., 3, 2r+1, 2r+1]`` image of a message ``[..., M', 4]``."""
+        r, side = self.radius, self.side
+        p, g = relative_position[..., :2], relative_position[..., 2:]
+        other = relative_position.abs().sum(-1) > 0  # [..., M']
+        n_other = other.sum(-1, keepdim=True).clamp_min(1).to(relative_position.dtype)
+        weight = other.to(relative_position.dtype) / n_other  # [..., M']
+        coords = torch.stack([p, g, p - g], dim=-3)  # [..., 3, M', 2]
+        cells = coords.round().clamp(-r, r).long() + r
+        flat = cells[..., 0] * side + cells[..., 1]  # [..., 3, M']
+        lead = flat.shape[:-2]
+        flat = flat.reshape(-1, self.num_channels, flat.shape[-1])
+        w = weight.reshape(-1, 1, weight.shape[-1]).expand_as(flat)
+        img = torch.zeros(flat.shape[0], self.num_channels, side * side, dtype=w.dtype,
+                          device=w.device)
+        img.scatter_add_(-1, flat, w)
+        return img.reshape(*lead, self.num_channels, side, side)
+
+    def forward(self, relative_position: torch.Tensor) -> torch.Tensor:
+        if relative_position.ndim < 2 or relative_position.shape[-1] != 4:
+            raise ValueError(
+                f"relative_position must be [..., M, M', 4], got {tuple(relative_position.shape)}"
+            )
+        if relative_position.shape[-2] == 0:
+            raise ValueError("relative_position lists no agent (M' = 0)")
+        rel = relative_position.to(torch.float32)
+        lead = rel.shape[:-2]
+        img = self.rasterise(rel).reshape(-1, self.num_channels, self.side, self.side)
+        delta = best_offset(rel[..., :2], rel[..., 2:])  # [..., 2]
+        scalars = torch.cat([symlog(delta), symlog(delta.abs().sum(-1, keepdim=True))], -1)
+        x = torch.cat([self.conv(img), scalars.reshape(-1, 3)], -1)
+        return self.linear(x).reshape(*lead, self.out_features)
+
+
+class MFQStateEncoder(nn.Module):
+    """State ``s^i``: both encodings concatenated, then a linear layer.
+
+    Args:
+        observation_encoder: maps ``[..., 6, L, L]`` to ``[..., D_o]``.
+        relative_position_encoder: maps ``[..., M', 4]`` to ``[..., D_r]``.
+
+    Keyword Args:
+        out_features: size of the state embedding.
+
+    Example:
+        >>> enc = MFQStateEncoder(ObservationEncoder(), RelativePositionEncoder())
+        >>> enc(torch.zeros(2, 3, 6, 9, 9), torch.zeros(2, 3, 3, 4)).shape
+        torch.Size([2, 3, 128])
+    """
+
+    def __init__(
+        self,
+        observation_encoder: ObservationEncoder,
+        relative_position_encoder: RelativePositionEncoder,
+        *,
+        out_features: int = 128,
+    ) -> None:
+        super().__init__()
+        self.observation_encoder = observation_encoder
+        self.relative_position_encoder = relative_position_encoder
+        in_features = observation_encoder.out_features + relative_position_encoder.out_features
+        self.linear = nn.Sequential(nn.Linear(in_features, out_features), nn.ReLU())
+        self.out_features = out_features
+
+    def forward(self, observation: torch.Tensor, relative_position: torch.Tensor) -> torch.Tensor:
+        if observation.shape[:-3] != relative_position.shape[:-2]:
+            raise ValueError(
+                f"observation {tuple(observation.shape)} and relative_position "
+                f"{tuple(relative_position.shape)} disagree on the batch/agent dims"
+            )
+        o = self.observation_encoder(observation)
+        r = self.relative_position_encoder(relative_position)
+        return self.linear(torch.cat([o, r], -1))
+
+
+class MLPStateEncoder(nn.Module):
+    """A small MLP state encoder for flat observations (used on deep-sea-treasure).
+
+    Args:
+        in_features: size of the flat observation (cast to float).
+
+    Keyword Args:
+        hidden: hidden width.
+        out_features: size of the state embedding.
+
+    Example:
+        >>> MLPStateEncoder(121)(torch.zeros(4, 1, 121, dtype=torch.uint8)).shape
+        torch.Size([4, 1, 64])
+    """
+
+    def __init__(self, in_features: int, *, hidden: int = 64, out_features: int = 64) -> None:
+        super().__init__()
+        self.in_features = in_features
+        self.net = nn.Sequential(
+            nn.Linear(in_features, hidden), nn.ReLU(), nn.Linear(hidden, out_features), nn.ReLU()
+        )
+        self.out_features = out_features
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        if observation.shape[-1] != self.in_features:
+            raise ValueError(
+                f"observation must be [..., {self.in_features}], got {tuple(observation.shape)}"
+            )
+        return self.net(observation.to(torch.float32))
+
+
+class PreferenceConditionedHead(nn.Module):
+    """Vector Q-values from ``[state, mean action, preference]``.
+
+    ``preference`` ``[..., K]`` is broadcast over the agent dim: with a state ``[*B, M, D]`` it may
+    be ``[*B, K]`` (one preference per team) or ``[*B, M, K]``.
+
+    Args:
+        state_features: size ``D`` of the state embedding.
+
+    Keyword Args:
+        num_actions: ``A`` (5 in MAiF).
+        num_objectives: ``K`` (2 in MAiF).
+        hidden: width of the two hidden layers.
+        check_inputs: validate that the preference lies on the simplex (one host sync).
+
+    Example:
+        >>> head = PreferenceConditionedHead(128)
+        >>> q = head(torch.zeros(2, 3, 128), torch.zeros(2, 3, 5), torch.tensor([[.3, .7]] * 2))
+        >>> q.shape
+        torch.Size([2, 3, 5, 2])
+    """
+
+    def __init__(
+        self,
+        state_features: int,
+        *,
+        num_actions: int = 5,
+        num_objectives: int = 2,
+        hidden: int = 128,
+        check_inputs: bool = True,
+    ) -> None:
+        super().__init__()
+        self.num_actions = num_actions
+        self.num_objectives = num_objectives
+        self.check_inputs = check_inputs
+        self.net = nn.Sequential(
+            nn.Linear(state_features + num_actions + num_objectives, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, num_actions * num_objectives),
+        )
+
+    def forward(
+        self, state: torch.Tensor, mean_action: torch.Tensor, preference: torch.Tensor
+    ) -> torch.Tensor:
+        if mean_action.shape != (*state.shape[:-1], self.num_actions):
+            raise ValueError(
+                f"mean_action must be {(*state.shape[:-1], self.num_actions)}, "
+                f"got {tuple(mean_action.shape)}"
+            )
+        if self.check_inputs:
+            check_preference(preference, self.num_objectives)
+        if preference.ndim == state.ndim - 1:
+            preference = preference.unsqueeze(-2)
+        preference = preference.to(state.dtype).expand(*state.shape[:-1], self.num_objectives)
+        x = torch.cat([state, mean_action.to(state.dtype), preference], -1)
+        q = self.net(x)
+        return q.reshape(*state.shape[:-1], self.num_actions, self.num_objectives)
+
+
+class MFQNetwork(nn.Module):
+    """The MFC-EQ Q-network: state encoder + preference-conditioned head.
+
+    Args:
+        encoder: the state encoder (default: :class:`MFQStateEncoder` with default sizes).
+        head: the head (default: :class:`PreferenceConditionedHead` over the encoder's output).
+
+    Keyword Args:
+        num_actions: ``A`` used to build the default head.
+        num_objectives: ``K`` used to build the default head.
+
+    Example:
+        >>> net = MFQNetwork()
+        >>> B, M = 2, 4
+        >>> q = net(torch.zeros(B, M, 6, 9, 9, dtype=torch.uint8), torch.zeros(B, M, M, 4),
+        ...         torch.zeros(B, M, 5), torch.tensor([[0.5, 0.5]] * B))
+        >>> q.shape
+        torch.Size([2, 4, 5, 2])
+    """
+
+    def __init__(
+        self,
+        encoder: nn.Module | None = None,
+        head: PreferenceConditionedHead | None = None,
+        *,
+        num_actions: int = 5,
+        num_objectives: int = 2,
+    ) -> None:
+        super().__init__()
+        if encoder is None:
+            encoder = MFQStateEncoder(ObservationEncoder(), RelativePositionEncoder())
+        if head is None:
+            head = PreferenceConditionedHead(
+                encoder.out_features, num_actions=num_actions, num_objectives=num_objectives
+            )
+        self.encoder = encoder
+        self.head = head
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        """``forward(*encoder_inputs, mean_action, preference) -> [..., M, A, K]``."""
+        *enc_in, mean_action, preference = inputs
+        return self.head(self.encoder(*enc_in), mean_action, preference)
+
+
+def make_mfq_value_network(
+    network: MFQNetwork | None = None,
+    *,
+    encoder_in_keys: list[NestedKey] | None = None,
+    mean_action_key: NestedKey = MEAN_ACTION_KEY,
+    preference_key: NestedKey = PREFERENCE_KEY,
+    state_key: NestedKey = STATE_KEY,
+    action_value_key: NestedKey = ACTION_VALUE_KEY,
+) -> TensorDictSequential:
+    """Wrap an :class:`MFQNetwork` as ``encoder -> head`` tensordict modules.
+
+    The encoder does not read the preference; the envelope loss relies on that to run it once
+    per state.
+
+    Args:
+        network: the network (default: ``MFQNetwork()``).
+
+    Keyword Args:
+        encoder_in_keys: keys fed to ``network.encoder`` (default: observation and relative
+            position of ``MAiFEnv``).
+        mean_action_key, preference_key, state_key, action_value_key: the other keys.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> value_net = make_mfq_value_network()
+        >>> td = TensorDict({"preference": torch.tensor([[0.2, 0.8]]),
+        ...     "agents": TensorDict({"observation": torch.zeros(1, 3, 6, 9, 9, dtype=torch.uint8),
+        ...         "relative_position": torch.zeros(1, 3, 3, 4),
+        ...         "mean_action": torch.zeros(1, 3, 5)}, [1, 3])}, [1])
+        >>> value_net(td)["agents", "action_value"].shape
+        torch.Size([1, 3, 5, 2])
+    """
+    if network is None:
+        network = MFQNetwork()
+    if encoder_in_keys is None:
+        encoder_in_keys = [OBSERVATION_KEY, RELATIVE_POSITION_KEY]
+    encoder = TensorDictModule(network.encoder, in_keys=encoder_in_keys, out_keys=[state_key])
+    head = TensorDictModule(
+        network.head,
+        in_keys=[state_key, mean_action_key, preference_key],
+        out_keys=[action_value_key],
+    )
+    return TensorDictSequential(encoder, head)

@@ -1,0 +1,272 @@
+"""Space-time A* pieces: a reservation table and O(1) formation-deviation look-ups.
+
+:class:`ReservationTable` stores the planned paths of other agents as integer keys
+(``t * HW + v`` for vertices, ``(t * HW + u) * HW + v`` for the move ``u -> v`` between ``t``
+and ``t + 1``) in Python sets, plus the step from which each finished agent holds its goal, so
+every collision test is a constant-time set look-up.
+
+:class:`DeviationTable` answers "what is agent i's share ``F^i`` (or the total ``F``) at time
+``t`` if it stands on cell ``v``, with the other agents on their known paths" in O(1): the lower
+median of the ``k + 1`` differences ``p - g`` is ``clamp(x, a_(m-1), a_m)`` with ``a`` the other
+agents' sorted differences and ``m = k // 2``, and the others' L1 sum to it is linear between
+those two order statistics.
+
+:func:`spacetime_astar` is the prioritized-planning low level with the scalarized f-value of
+SPP, ``lam * [T_n + dist(v, g)] + (1 - lam) * sum_t F^i_t``.
+
+Example:
+    >>> from maif.planners.common import Instance
+    >>> from maif.planners.astar import ReservationTable, spacetime_astar
+    >>> inst = Instance.from_map("a.A")
+    >>> g = inst.graph
+    >>> spacetime_astar(g, 0, 2, g.dist(2), ReservationTable(g.H * g.W), lam=1.0)
+    [0, 1, 2]
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Sequence
+
+import numpy as np
+
+from maif.planners.common import Deadline, GridGraph
+
+__all__ = ["DeviationTable", "ReservationTable", "spacetime_astar"]
+
+_INF = float("inf")
+
+
+class ReservationTable:
+    """Vertex, edge and goal reservations of already-planned paths.
+
+    Args:
+        num_cells: ``H * W``.
+
+    Example:
+        >>> rt = ReservationTable(4)
+        >>> rt.reserve_path([0, 1])
+        >>> rt.blocked(2, 1, 0), rt.blocked(1, 0, 0), rt.blocked(3, 2, 5)
+        (True, True, False)
+    """
+
+    def __init__(self, num_cells: int) -> None:
+        self.HW = num_cells
+        self.vertex: set[int] = set()
+        self.edge: set[int] = set()
+        #: cell -> first step from which a finished agent stands there forever
+        self.goal_from: dict[int, int] = {}
+        #: cell -> last step with a vertex reservation (goal holders count as infinite)
+        self.last_use: dict[int, int] = {}
+
+    def reserve_path(self, cells: Sequence[int], t0: int = 0) -> None:
+        """Reserve a path that starts at step ``t0``; its last cell is held forever."""
+        HW = self.HW
+        for k, v in enumerate(cells):
+            t = t0 + k
+            self.vertex.add(t * HW + v)
+            if self.last_use.get(v, -1) < t:
+                self.last_use[v] = t
+            if k + 1 < len(cells):
+                self.edge.add((t * HW + v) * HW + cells[k + 1])
+        self.goal_from[cells[-1]] = t0 + len(cells) - 1
+        self.last_use[cells[-1]] = 1 << 60
+
+    def blocked(self, u: int, v: int, t: int) -> bool:
+        """Whether the move ``u -> v`` from step ``t`` to ``t + 1`` collides."""
+        HW = self.HW
+        if (t + 1) * HW + v in self.vertex:
+            return True
+        gf = self.goal_from.get(v)
+        if gf is not None and t + 1 >= gf:
+            return True
+        return u != v and (t * HW + v) * HW + u in self.edge
+
+    def free_after(self, v: int) -> int:
+        """First step from which nobody reserves ``v`` again (infinite for held goals)."""
+        return self.last_use.get(v, -1) + 1
+
+
+class DeviationTable:
+    """O(1) formation-deviation look-ups against other agents' known paths.
+
+    Args:
+        others: ``[T+1, k, 2]`` the other agents' ``p - g`` differences per step (``k`` may be
+            0); later steps repeat the last row.
+        own_goal: ``(row, col)`` of the agent that is being planned.
+        W: map width (cells are flat).
+
+    Example:
+        >>> import numpy as np
+        >>> tab = DeviationTable(np.zeros((1, 2, 2), dtype=np.int64), (0, 0), W=5)
+        >>> tab.share(0, 0), tab.share(7, 3), tab.total(7, 3)  # cell 7 = (1, 2)
+        (0, 3, 3)
+    """
+
+    def __init__(self, others: np.ndarray, own_goal: tuple[int, int], W: int) -> None:
+        others = np.asarray(others, dtype=np.int64)
+        self.W = W
+        self.g0, self.g1 = int(own_goal[0]), int(own_goal[1])
+        T1, k = others.shape[0], others.shape[1]
+        self.k = k
+        self.T = T1 - 1
+        m = k // 2
+        if k == 0:
+            self.rows = [(-_INF, _INF, -_INF, _INF, 0.0, 0.0, 0.0, 0.0)] * T1
+            self.m = 0
+            return
+        srt = np.sort(others, axis=1)  # [T+1, k, 2]
+        lo = srt[:, m - 1] if m >= 1 else np.full((T1, 2), -(1 << 40))
+        hi = srt[:, m]
+        s_lo = srt[:, :m].sum(1)  # [T+1, 2]
+        s_hi = srt[:, m:].sum(1)
+        self.m = m
+        self.rows = list(
+            zip(
+                lo[:, 0].tolist(),
+                hi[:, 0].tolist(),
+                lo[:, 1].tolist(),
+                hi[:, 1].tolist(),
+                s_lo[:, 0].tolist(),
+                s_hi[:, 0].tolist(),
+                s_lo[:, 1].tolist(),
+                s_hi[:, 1].tolist(),
+                strict=True,
+            )
+        )
+
+    def share(self, v: int, t: int) -> int:
+        """``F^i`` of the agent at cell ``v`` and step ``t``."""
+        row = self.rows[t if t < self.T else self.T]
+        r, c = divmod(v, self.W)
+        x0, x1 = r - self.g0, c - self.g1
+        s = 0
+        if x0 < row[0]:
+            s += row[0] - x0
+        elif x0 > row[1]:
+            s += x0 - row[1]
+        if x1 < row[2]:
+            s += row[2] - x1
+        elif x1 > row[3]:
+            s += x1 - row[3]
+        return int(s)
+
+    def total(self, v: int, t: int) -> int:
+        """``F`` of all ``k + 1`` agents with this one at cell ``v`` and step ``t``."""
+        row = self.rows[t if t < self.T else self.T]
+        r, c = divmod(v, self.W)
+        m, k = self.m, self.k
+        out = 0
+        for x, lo, hi, slo, shi in ((r - self.g0, row[0], row[1], row[4], row[5]),
+                                    (c - self.g1, row[2], row[3], row[6], row[7])):
+            d = lo if x < lo else (hi if x > hi else x)
+            out += m * d - slo + shi - (k - m) * d + abs(x - d)
+        return int(out)
+
+
+def spacetime_astar(
+    graph: GridGraph,
+    start: int,
+    goal: int,
+    h: Sequence[int],
+    res: ReservationTable,
+    lam: float = 1.0,
+    dev: DeviationTable | None = None,
+    max_t: int = 256,
+    deadline: Deadline | None = None,
+) -> list[int] | None:
+    """Space-time A* of one agent against a reservation table.
+
+    Minimises ``lam * T + (1 - lam) * sum_{t=1..T} F^i_t`` (with ``dev`` giving ``F^i_t``;
+    without it the deviation term is 0) over paths that reach ``goal`` at ``T`` and can stay
+    there forever. The f-value adds ``lam * h(v)``, an admissible makespan heuristic.
+    Ties go to the deeper node, then to generation order.
+
+    Args:
+        graph: the grid graph.
+        start, goal: flat cells.
+        h: distance of every cell to ``goal`` (BFS; ``-1`` unreachable).
+        res: reservations of the higher-priority agents.
+        lam: weight of the makespan term, in ``[0, 1]``.
+        dev: look-ups of the agent's deviation share (``None``: no deviation term).
+        max_t: horizon; no path longer than this is searched.
+        deadline: raises :class:`~maif.planners.common.PlannerTimeout` when spent.
+
+    Returns:
+        The flat cells at ``t = 0..T``, or ``None`` when no path exists within ``max_t``.
+    """
+    if h[start] < 0:
+        return None
+    HW = graph.H * graph.W
+    nbrs = graph.nbrs
+    vert, edge, gfrom = res.vertex, res.edge, res.goal_from
+    goal_ok_from = res.free_after(goal)
+    if goal_ok_from > max_t:
+        return None
+    mu = 1.0 - lam
+    use_dev = dev is not None and dev.k > 0 and mu > 0
+    rows = dev.rows if use_dev else None
+    W = graph.W
+    if use_dev:
+        xr = [v // W - dev.g0 for v in range(HW)]
+        xc = [v % W - dev.g1 for v in range(HW)]
+    Tdev = dev.T if use_dev else 0
+    best: dict[int, float] = {start: 0.0}
+    parent: dict[int, int] = {start: -1}
+    heap = [(lam * h[start], 0, 0, 0.0, start, 0)]
+    ctr = 0
+    pops = 0
+    while heap:
+        _, negt, _, g, v, t = heapq.heappop(heap)
+        key = t * HW + v
+        if g > best.get(key, _INF):
+            continue
+        if v == goal and t >= goal_ok_from:
+            out = []
+            while key >= 0:
+                out.append(key % HW)
+                key = parent[key]
+            return out[::-1]
+        pops += 1
+        if deadline is not None and pops & 1023 == 0:
+            deadline.check()
+        t1 = t + 1
+        if t1 > max_t:
+            continue
+        base = t1 * HW
+        if rows is not None:
+            row_t = rows[t1 if t1 < Tdev else Tdev]
+        ebase = t * HW
+        for u in nbrs[v]:
+            nk = base + u
+            if nk in vert:
+                continue
+            gf = gfrom.get(u)
+            if gf is not None and t1 >= gf:
+                continue
+            if u != v and (ebase + u) * HW + v in edge:
+                continue
+            hu = h[u]
+            if hu < 0 or t1 + hu > max_t:
+                continue
+            ng = g + lam
+            if rows is not None:
+                row = row_t
+                x0 = xr[u]
+                x1 = xc[u]
+                s = 0
+                if x0 < row[0]:
+                    s += row[0] - x0
+                elif x0 > row[1]:
+                    s += x0 - row[1]
+                if x1 < row[2]:
+                    s += row[2] - x1
+                elif x1 > row[3]:
+                    s += x1 - row[3]
+                ng += mu * s
+            if ng < best.get(nk, _INF):
+                best[nk] = ng
+                parent[nk] = key
+                ctr += 1
+                heapq.heappush(heap, (ng + lam * hu, -t1, ctr, ng, u, t1))
+    return None
