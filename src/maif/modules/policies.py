@@ -45,7 +45,7 @@ def _explores() -> bool:
 
 
 def scalarize(action_value: torch.Tensor, preference: torch.Tensor) -> torch.Tensor:
-    """``omega^T Q``: ``action_value [*B, (M,) A, K]``, ``preference [*B, (M,) K]`` -> ``[*B, (M,) A]``.
+    """``omega^T Q``: ``[*B, (M,) A, K]`` and ``preference [*B, (M,) K]`` -> ``[*B, (M,) A]``.
 
     The preference is broadcast over every dim between its batch dims and the action dim.
 

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from maif.objectives.envelope import EnvelopeMeanFieldLoss
+from maif.objectives.preferences import FixedPreferenceSampler, UniformSimplexSampler
+from maif.objectives.reduction import TeamMean, TeamSum
 from maif.objectives.schedules import (
     CosineSchedule,
     ExponentialSchedule,
@@ -12,6 +15,11 @@ from maif.objectives.schedules import (
 )
 
 __all__ = [
+    "EnvelopeMeanFieldLoss",
+    "FixedPreferenceSampler",
+    "TeamMean",
+    "TeamSum",
+    "UniformSimplexSampler",
     "CosineSchedule",
     "ExponentialSchedule",
     "HomotopySchedule",

@@ -79,7 +79,11 @@ class CosineSchedule(LinearSchedule):
         return self.start + (self.end - self.start) * w
 
 
-_SCHEDULES = {"linear": LinearSchedule, "exponential": ExponentialSchedule, "cosine": CosineSchedule}
+_SCHEDULES = {
+    "linear": LinearSchedule,
+    "exponential": ExponentialSchedule,
+    "cosine": CosineSchedule,
+}
 
 
 def make_schedule(
