@@ -190,7 +190,7 @@ def spacetime_astar(
         lam: weight of the makespan term, in ``[0, 1]``.
         dev: look-ups of the agent's deviation share (``None``: no deviation term).
         max_t: horizon; no path longer than this is searched.
-        deadline: raises :class:`~maif.planners.common.PlannerTimeout` when spent.
+        deadline: raises :class:`~maif.planners.common.PlannerTimeoutError` when spent.
 
     Returns:
         The flat cells at ``t = 0..T``, or ``None`` when no path exists within ``max_t``.

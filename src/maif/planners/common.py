@@ -30,7 +30,7 @@ __all__ = [
     "GridGraph",
     "Instance",
     "Plan",
-    "PlannerTimeout",
+    "PlannerTimeoutError",
     "Deadline",
     "plan_with_switch",
     "paths_from_cells",
@@ -39,7 +39,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 
-class PlannerTimeout(RuntimeError):
+class PlannerTimeoutError(RuntimeError):
     """Raised inside a planner when its time limit is spent."""
 
 
@@ -67,9 +67,9 @@ class Deadline:
         return self.end - time.perf_counter()
 
     def check(self) -> None:
-        """Raise :class:`PlannerTimeout` when the budget is spent."""
+        """Raise :class:`PlannerTimeoutError` when the budget is spent."""
         if time.perf_counter() > self.end:
-            raise PlannerTimeout(f"time limit of {self.limit:g} s reached")
+            raise PlannerTimeoutError(f"time limit of {self.limit:g} s reached")
 
 
 class GridGraph:
@@ -315,7 +315,7 @@ def run_planner(
     stats = {} if stats is None else stats
     try:
         paths = plan_with_switch(plan_static, instance, deadline)
-    except PlannerTimeout as err:
+    except PlannerTimeoutError as err:
         return Plan(None, "timeout", time.perf_counter() - deadline.start, stats, str(err))
     runtime = time.perf_counter() - deadline.start
     if paths is None:

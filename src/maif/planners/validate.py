@@ -31,24 +31,24 @@ import torch
 from maif.metrics import MIX_LAMBDAS, makespan_from_paths, path_metrics
 from maif.planners.common import Instance
 
-__all__ = ["InvalidSolution", "check_paths", "validate_solution"]
+__all__ = ["InvalidSolutionError", "check_paths", "validate_solution"]
 
 
-class InvalidSolution(ValueError):
+class InvalidSolutionError(ValueError):
     """A solution that breaks a rule of DESIGN §1; the message names the first problem."""
 
 
 def check_paths(instance: Instance, paths: np.ndarray) -> int:
-    """Raise :class:`InvalidSolution` on the first problem; return the makespan ``T``."""
+    """Raise :class:`InvalidSolutionError` on the first problem; return the makespan ``T``."""
     paths = np.asarray(paths)
     M = instance.num_agents
     if paths.ndim != 3 or paths.shape[0] != M or paths.shape[2] != 2 or paths.shape[1] < 1:
-        raise InvalidSolution(f"paths must be [M={M}, T+1, 2], got {tuple(paths.shape)}")
+        raise InvalidSolutionError(f"paths must be [M={M}, T+1, 2], got {tuple(paths.shape)}")
     if not np.issubdtype(paths.dtype, np.integer):
-        raise InvalidSolution(f"paths must be integer cells, got {paths.dtype}")
+        raise InvalidSolutionError(f"paths must be integer cells, got {paths.dtype}")
     if not (paths[:, 0] == instance.starts).all():
         i = int(np.nonzero((paths[:, 0] != instance.starts).any(-1))[0][0])
-        raise InvalidSolution(
+        raise InvalidSolutionError(
             f"agent {i} starts at {tuple(paths[i, 0].tolist())}, not at its start "
             f"{tuple(instance.starts[i].tolist())}"
         )
@@ -57,15 +57,15 @@ def check_paths(instance: Instance, paths: np.ndarray) -> int:
     off = (r < 0) | (r >= H) | (c < 0) | (c >= W)
     if off.any():
         i, t = (int(x[0]) for x in np.nonzero(off))
-        raise InvalidSolution(f"agent {i} leaves the {H}x{W} map at t={t}")
+        raise InvalidSolutionError(f"agent {i} leaves the {H}x{W} map at t={t}")
     blocked = instance.grid[r, c]
     if blocked.any():
         i, t = (int(x[0]) for x in np.nonzero(blocked))
-        raise InvalidSolution(f"agent {i} is on the obstacle {tuple(paths[i, t].tolist())} at t={t}")
+        raise InvalidSolutionError(f"agent {i} is on the obstacle {tuple(paths[i, t].tolist())} at t={t}")
     step = np.abs(np.diff(paths, axis=1)).sum(-1)  # [M, T]
     if (step > 1).any():
         i, t = (int(x[0]) for x in np.nonzero(step > 1))
-        raise InvalidSolution(
+        raise InvalidSolutionError(
             f"agent {i} jumps from {tuple(paths[i, t].tolist())} to "
             f"{tuple(paths[i, t + 1].tolist())} at t={t}"
         )
@@ -76,7 +76,7 @@ def check_paths(instance: Instance, paths: np.ndarray) -> int:
         _, t = (int(x[0]) for x in np.nonzero(dup))
         cell = int(srt[1:][dup[:, t], t][0])
         agents = np.nonzero(flat[:, t] == cell)[0].tolist()
-        raise InvalidSolution(f"vertex collision of agents {agents} at {divmod(cell, W)}, t={t}")
+        raise InvalidSolutionError(f"vertex collision of agents {agents} at {divmod(cell, W)}, t={t}")
     if paths.shape[1] > 1 and M > 1:
         a, b = flat[:, :-1], flat[:, 1:]  # [M, T]
         # swap: a_i = b_j and b_i = a_j with i != j (moving agents)
@@ -84,17 +84,17 @@ def check_paths(instance: Instance, paths: np.ndarray) -> int:
         same &= (a != b)[:, None]
         if same.any():
             i, j, t = (int(x[0]) for x in np.nonzero(same))
-            raise InvalidSolution(f"agents {i} and {j} swap cells between t={t} and t={t + 1}")
+            raise InvalidSolutionError(f"agents {i} and {j} swap cells between t={t} and t={t + 1}")
     tp = torch.from_numpy(paths.astype(np.int64))
     gs = None if instance.goals_switch is None else torch.from_numpy(instance.goals_switch)
     T = makespan_from_paths(tp, torch.from_numpy(instance.goals), gs, instance.switch_step)
     if T is None:
-        raise InvalidSolution(
+        raise InvalidSolutionError(
             "the goals are never reached"
             + (f" after the switch at t={instance.switch_step}" if instance.dynamic else "")
         )
     if not (paths[:, T:] == paths[:, T : T + 1]).all():
-        raise InvalidSolution(f"agents move after the makespan T={T}")
+        raise InvalidSolutionError(f"agents move after the makespan T={T}")
     return T
 
 
@@ -104,7 +104,7 @@ def validate_solution(
     """Check ``paths [M, T+1, 2]`` and return ``path_metrics`` over ``t = 0..T``.
 
     Raises:
-        InvalidSolution: the first broken rule (start, map, jump, collision, goals).
+        InvalidSolutionError: the first broken rule (start, map, jump, collision, goals).
     """
     T = check_paths(instance, paths)
     tp = torch.from_numpy(np.asarray(paths, dtype=np.int64)[:, : T + 1])
