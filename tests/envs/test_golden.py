@@ -252,9 +252,7 @@ def test_dynamic_switch_changes_goals_rewards_and_termination():
         .....
         """
     )
-    inst = instances_from_maps(
-        "aA...\n.....", goals_switch=torch.tensor([[[1, 4]]]), switch_step=2
-    )
+    inst = instances_from_maps("aA...\n.....", goals_switch=torch.tensor([[[1, 4]]]), switch_step=2)
     env = MAiFEnv(instances=inst, batch_size=[1])
     assert m["goals"].tolist() == [[0, 1]]
     out1, out2, out3, out4 = run(env, "R", "W", "R", "D")

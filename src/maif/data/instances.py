@@ -24,8 +24,6 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from maif.envs.bfs import distance_maps
-
 __all__ = ["make_instance_set", "validate_instances", "save_instances", "load_instances"]
 
 _REQUIRED = {"grid": torch.bool, "starts": torch.int64, "goals": torch.int64}
@@ -97,11 +95,12 @@ def _check_cells(name: str, cells: torch.Tensor, grid: torch.Tensor) -> None:
 
 
 def _check_reachable(name: str, grid: torch.Tensor, starts: torch.Tensor, goals: torch.Tensor):
+    # imported here: maif.envs imports this module, and the BFS lives in maif.envs
+    from maif.envs.bfs import distance_maps
+
     dist = distance_maps(grid, goals)  # [N, M, H, W]
     N, M = starts.shape[:2]
-    d = dist[
-        torch.arange(N)[:, None], torch.arange(M)[None, :], starts[..., 0], starts[..., 1]
-    ]
+    d = dist[torch.arange(N)[:, None], torch.arange(M)[None, :], starts[..., 0], starts[..., 1]]
     bad = d < 0
     if bad.any():
         n, i = bad.nonzero()[0].tolist()

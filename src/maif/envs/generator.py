@@ -143,9 +143,10 @@ class InstanceGenerator:
         f = self._draw_int(*self._f, n)
         if M > int((f**2).min()):
             raise ValueError(f"{M} agents do not fit in a {int(f.min())}^2 formation square")
-        dens = torch.rand(n, generator=self.rng, dtype=torch.float64) * (
-            self._d[1] - self._d[0]
-        ) + self._d[0]
+        dens = (
+            torch.rand(n, generator=self.rng, dtype=torch.float64) * (self._d[1] - self._d[0])
+            + self._d[0]
+        )
         H = int(L.max())
         r = torch.arange(H).view(1, H, 1)
         c = torch.arange(H).view(1, 1, H)
@@ -178,9 +179,7 @@ class InstanceGenerator:
             if len(todo) == 0:
                 break
             logger.debug("resampling %d maps with an unreachable goal", len(todo))
-            grid[todo] = self._obstacles(
-                (top_left | bottom_right)[todo], inside[todo], count[todo]
-            )
+            grid[todo] = self._obstacles((top_left | bottom_right)[todo], inside[todo], count[todo])
         else:
             raise ValueError(
                 f"could not place obstacles with every goal reachable after {self.max_resamples} "

@@ -67,7 +67,9 @@ def parse_map(text: str) -> dict[str, torch.Tensor]:
     return {"grid": grid, "starts": s, "goals": g}
 
 
-def render_map(grid: torch.Tensor, positions: torch.Tensor, goals: torch.Tensor | None = None) -> str:
+def render_map(
+    grid: torch.Tensor, positions: torch.Tensor, goals: torch.Tensor | None = None
+) -> str:
     """Inverse of :func:`parse_map` (agents drawn over their goals)."""
     chars = [["#" if bool(v) else "." for v in row] for row in grid.tolist()]
     if goals is not None:
@@ -91,8 +93,8 @@ def instances_from_maps(*texts: str, **kwargs):
     from maif.data.instances import make_instance_set
 
     maps = [parse_map(t) for t in texts]
-    shapes = {tuple(m["grid"].shape) for m in maps} | {tuple(m["starts"].shape) for m in maps}
-    if len(shapes) != 2:
+    shapes = {(tuple(m["grid"].shape), m["starts"].shape[0]) for m in maps}
+    if len(shapes) != 1:
         raise ValueError(f"all maps must share the map size and agent count, got {shapes}")
     return make_instance_set(
         torch.stack([m["grid"] for m in maps]),

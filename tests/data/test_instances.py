@@ -1,0 +1,66 @@
+"""Instance sets: DESIGN §2 format round trip and `maif generate`."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict
+
+from maif.cli import main
+from maif.data import load_instances, save_instances
+from maif.envs import InstanceGenerator
+
+
+def test_round_trip_with_plain_tensordict(tmp_path):
+    td = InstanceGenerator(16, 4, 5, dynamic=True, seed=0).sample(3)
+    save_instances(td, tmp_path / "set")
+    # other tools read it without maif
+    raw = TensorDict.load_memmap(tmp_path / "set")
+    assert raw["grid"].dtype == torch.bool and raw["starts"].dtype == torch.int64
+    assert set(raw.keys()) == {"grid", "starts", "goals", "goals_switch", "switch_step"}
+    assert (load_instances(tmp_path / "set") == td).all()
+
+
+def test_generate_cli(tmp_path):
+    out = tmp_path / "gen"
+    rc = main(
+        [
+            "generate",
+            "--map-size",
+            "20",
+            "--formation-size",
+            "5",
+            "--agents",
+            "6",
+            "--num",
+            "4",
+            "--seed",
+            "3",
+            "--dynamic",
+            "--out",
+            str(out),
+        ]
+    )
+    assert rc == 0
+    td = load_instances(out)
+    assert td.batch_size == (4,) and td["starts"].shape == (4, 6, 2)
+    assert (td == InstanceGenerator(20, 5, 6, dynamic=True, seed=3).sample(4)).all()
+
+
+def test_generate_cli_reports_bad_input(tmp_path, capsys):
+    rc = main(
+        [
+            "generate",
+            "--map-size",
+            "8",
+            "--formation-size",
+            "2",
+            "--agents",
+            "5",
+            "--num",
+            "1",
+            "--out",
+            str(tmp_path),
+        ]
+    )
+    assert rc == 2
+    assert "5 agents do not fit" in capsys.readouterr().err
