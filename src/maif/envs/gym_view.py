@@ -22,10 +22,11 @@ Seeding: ``reset(seed=s)`` reseeds ``np_random``; every reset then draws its ins
 a seeded reset followed by unseeded ones replays exactly. ``reset(options={"index": i})`` picks
 instance ``i`` of an instance set.
 
-Registration (without the passive env checker, as ``mo_gymnasium.make`` does, since it
-warns on vector rewards): importing this module registers ``maif/MAiF-v0`` (:func:`register_envs`, which
-is idempotent). Gymnasium >= 1.0 does not load ``gymnasium.envs`` entry points, so use
-``gymnasium.make("maif.envs.gym_view:maif/MAiF-v0", ...)`` or import the module first.
+Registration: importing this module registers ``maif/MAiF-v0`` (:func:`register_envs`, which
+is idempotent), without the passive env checker, as ``mo_gymnasium.make`` does, since that
+checker warns on vector rewards. Gymnasium >= 1.0 does not load ``gymnasium.envs`` entry
+points, so use ``gymnasium.make("maif.envs.gym_view:maif/MAiF-v0", ...)`` or import the module
+(or ``maif.envs``, once it imports this one) first.
 
 Example:
     >>> import gymnasium as gym
@@ -198,9 +199,11 @@ class MAiFGymEnv(gym.Env):
         M = self.num_agents
         if a.shape != (M,):
             raise ValueError(f"action must have shape ({M},) (one index per agent), got {a.shape}")
-        if not np.issubdtype(a.dtype, np.integer):
-            if not (np.issubdtype(a.dtype, np.floating) and np.all(a == np.round(a))):
-                raise ValueError(f"actions must be integers in 0..4, got {a.tolist()}")
+        integral = np.issubdtype(a.dtype, np.integer) or (
+            np.issubdtype(a.dtype, np.floating) and bool(np.all(a == np.round(a)))
+        )
+        if not integral:
+            raise ValueError(f"actions must be integers in 0..4, got {a.tolist()}")
         bad = np.flatnonzero((a < 0) | (a > 4))
         if bad.size:
             i = int(bad[0])
@@ -273,4 +276,3 @@ def register_envs() -> None:
 
 
 register_envs()
-

@@ -159,7 +159,9 @@ def _base_env(env):
     base = getattr(env, "base_env", env)
     for attr in ("grid", "position", "goal", "step_count"):
         if not hasattr(base, attr):
-            raise ValueError(f"render_env needs a MAiFEnv (or a TransformedEnv of one), got {env!r}")
+            raise ValueError(
+                f"render_env needs a MAiFEnv (or a TransformedEnv of one), got {env!r}"
+            )
     return base
 
 
@@ -179,9 +181,7 @@ def render_env(env, index: int = 0, cell: int = 16) -> np.ndarray:
         raise ValueError(f"env index {index} out of range for a batch of {B}")
     pos, goal = base.position[index], base.goal[index]
     F = float(formation_deviation(pos, goal))
-    return render_frame(
-        base.grid[index], pos, goal, F, cell=cell, step=int(base.step_count[index])
-    )
+    return render_frame(base.grid[index], pos, goal, F, cell=cell, step=int(base.step_count[index]))
 
 
 def random_policy(env, seed: int = 0) -> Callable[[TensorDictBase], TensorDictBase]:
@@ -271,7 +271,9 @@ def replay_frames(
     grid = instance["grid"]
     M = instance["starts"].shape[0]
     if paths.ndim != 3 or paths.shape[0] != M or paths.shape[-1] != 2:
-        raise ValueError(f"paths must be [M={M}, T+1, 2] for this instance, got {list(paths.shape)}")
+        raise ValueError(
+            f"paths must be [M={M}, T+1, 2] for this instance, got {list(paths.shape)}"
+        )
     t = torch.arange(paths.shape[1])
     sw = instance.get("goals_switch", None)
     step = instance.get("switch_step", None)
@@ -279,8 +281,7 @@ def replay_frames(
     pos = paths.transpose(0, 1)
     F = formation_deviation(pos, goals)
     return [
-        render_frame(grid, pos[k], goals[k], float(F[k]), cell=cell, step=k)
-        for k in range(len(t))
+        render_frame(grid, pos[k], goals[k], float(F[k]), cell=cell, step=k) for k in range(len(t))
     ]
 
 
@@ -379,7 +380,7 @@ def render_main(argv: list[str]) -> int:
         if not sol_dir.is_dir():
             raise ValueError(f"solution set directory {str(sol_dir)!r} does not exist")
         solutions = TensorDict.load_memmap(sol_dir)
-        if "paths" not in solutions.keys():
+        if solutions.get("paths", None) is None:
             raise ValueError(f"solution set {str(sol_dir)!r} has no 'paths' entry")
         if index >= solutions.shape[0]:
             raise ValueError(
