@@ -30,11 +30,10 @@ from maif.envs.generator import InstanceGenerator
 from maif.envs.observation import (
     NUM_CHANNELS,
     field_of_view,
-    layer_map,
     mean_actions,
-    pad_distances,
-    pad_grid,
+    occupancy,
     relative_positions,
+    static_layers,
 )
 from maif.metrics import formation_shares
 
@@ -100,7 +99,7 @@ class MAiFEnv(EnvBase):
         super().__init__(device=device, batch_size=batch_size)
         self.fov = fov
         self.max_steps = int(max_steps)
-        self._pad = fov // 2 + 1
+        self._pad = fov // 2
         self.generator = generator
         if instances is not None:
             if isinstance(instances, (str, Path)):
@@ -175,14 +174,13 @@ class MAiFEnv(EnvBase):
         B, M, dev = self.batch_size[0], self.num_agents, self.device
         p = self._pad
         self.grid = torch.ones(B, self.H, self.W, dtype=torch.bool, device=dev)
-        self._grid_padded = pad_grid(self.grid, p)
         self.position = torch.zeros(B, M, 2, dtype=torch.int64, device=dev)
         self.goal = torch.zeros(B, M, 2, dtype=torch.int64, device=dev)
         self.goals_switch = torch.zeros(B, M, 2, dtype=torch.int64, device=dev)
         self.switch_step = torch.full((B,), _NO_SWITCH, dtype=torch.int64, device=dev)
         self.step_count = torch.zeros(B, dtype=torch.int64, device=dev)
-        self._dist_padded = torch.full(
-            (B, M, self.H + 2 * p, self.W + 2 * p), -1, dtype=torch.int32, device=dev
+        self._static = torch.zeros(
+            B, M, self.H + 2 * p, self.W + 2 * p, dtype=torch.uint8, device=dev
         )
         self._mean_action = torch.zeros(B, M, 5, dtype=torch.float32, device=dev)
         #: index of the instance each env plays (instance-set mode; -1 when sampled)
@@ -221,7 +219,6 @@ class MAiFEnv(EnvBase):
     def _load(self, envs: torch.Tensor, inst: TensorDictBase) -> None:
         p = self._pad
         self.grid[envs] = inst["grid"]
-        self._grid_padded[envs] = pad_grid(inst["grid"], p)
         self.position[envs] = inst["starts"]
         self.goal[envs] = inst["goals"]
         if "goals_switch" in inst.keys():
@@ -231,7 +228,8 @@ class MAiFEnv(EnvBase):
             self.switch_step[envs] = _NO_SWITCH
         self.step_count[envs] = 0
         self._mean_action[envs] = 0.0
-        self._dist_padded[envs] = pad_distances(distance_maps(inst["grid"], inst["goals"]), p)
+        dist = distance_maps(inst["grid"], inst["goals"])
+        self._static[envs] = static_layers(inst["grid"], dist, p)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         B = self.batch_size[0]
@@ -317,13 +315,13 @@ class MAiFEnv(EnvBase):
             return
         self.goal[now] = self.goals_switch[now]
         dist = distance_maps(self.grid[now], self.goal[now])
-        self._dist_padded[now] = pad_distances(dist, self._pad)
+        self._static[now] = static_layers(self.grid[now], dist, self._pad)
 
     # ------------------------------------------------------------------ observation
     def _observe(self, shares: torch.Tensor | None = None) -> TensorDictBase:
         B, M = self.batch_size[0], self.num_agents
-        layer = layer_map(self._grid_padded, self.position, self._pad)
-        obs = field_of_view(layer, self._dist_padded, self.position, self.fov)
+        occ = occupancy(self.position, (self.H, self.W), self._pad)
+        obs = field_of_view(self._static, occ, self.position, self.fov)
         if shares is None:
             shares = formation_shares(self.position, self.goal)
         agents = TensorDict(

@@ -1,9 +1,9 @@
 """Observation, message and mean-action builders of ``MAiFEnv`` (DESIGN §3).
 
-The field of view of every agent is cut out of padded maps with one ``gather`` per map: a
-``uint8`` layer map (bit 0 agents, bit 1 obstacles; the padding is obstacle) and the padded
-BFS distance maps of the agents' goals, from which the four direction channels follow by
-comparing each cell with its neighbours.
+The field of view of every agent is cut out of two padded maps with one ``gather`` each: a
+per-agent static ``uint8`` map packing the four direction channels and the obstacles as bits
+(built at reset from the BFS distance maps), and a per-env occupancy map of the agents, rebuilt
+each step.
 
 Example:
     >>> import torch
@@ -18,42 +18,50 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from maif.envs.bfs import UNREACHABLE
+from maif.envs.bfs import direction_maps
 
 __all__ = [
     "NUM_CHANNELS",
-    "pad_grid",
-    "pad_distances",
-    "layer_map",
+    "static_layers",
+    "occupancy",
     "field_of_view",
     "relative_positions",
     "mean_actions",
 ]
 
 NUM_CHANNELS = 6
+_OBSTACLE_BIT = 4
 
 
-def pad_grid(grid: torch.Tensor, pad: int) -> torch.Tensor:
-    """``[B, H, W]`` bool -> ``[B, H + 2 pad, W + 2 pad]`` with obstacles outside the map."""
-    return F.pad(grid.to(torch.uint8), (pad, pad, pad, pad), value=1).bool()
+def static_layers(grid: torch.Tensor, dist: torch.Tensor, pad: int) -> torch.Tensor:
+    """Per-agent static map ``uint8 [B, M, H + 2 pad, W + 2 pad]`` packed as bits.
+
+    Bits 0-3: the direction channels (up, down, left, right) of the agent's goal distance map;
+    bit 4: obstacle. Outside the map every cell is an obstacle with no direction. Computed
+    once per reset (and at a formation switch), so a step only gathers windows from it.
+
+    Args:
+        grid: ``[B, H, W]`` bool obstacles.
+        dist: ``[B, M, H, W]`` distance maps of the agents' goals.
+        pad: padding, ``fov // 2``.
+    """
+    dirs = direction_maps(dist).to(torch.uint8)  # [B, M, 4, H, W]
+    bits = dirs[:, :, 0] | (dirs[:, :, 1] << 1) | (dirs[:, :, 2] << 2) | (dirs[:, :, 3] << 3)
+    bits |= (grid.to(torch.uint8) << _OBSTACLE_BIT)[:, None]
+    return F.pad(bits, (pad, pad, pad, pad), value=1 << _OBSTACLE_BIT)
 
 
-def pad_distances(dist: torch.Tensor, pad: int) -> torch.Tensor:
-    """``[B, M, H, W]`` distances -> padded with ``UNREACHABLE``."""
-    return F.pad(dist, (pad, pad, pad, pad), value=UNREACHABLE)
-
-
-def layer_map(grid_padded: torch.Tensor, pos: torch.Tensor, pad: int) -> torch.Tensor:
-    """``uint8 [B, Hp, Wp]``: 2 on obstacles, 1 on agents (positions are unpadded)."""
-    B, Hp, Wp = grid_padded.shape
-    layer = grid_padded.to(torch.uint8) * 2
-    flat = (pos[..., 0] + pad) * Wp + pos[..., 1] + pad
-    layer.view(B, -1).scatter_(1, flat, 1)
-    return layer
+def occupancy(pos: torch.Tensor, shape: tuple[int, int], pad: int) -> torch.Tensor:
+    """``uint8 [B, H + 2 pad, W + 2 pad]``: 1 on the cells of agents (unpadded ``pos``)."""
+    B = pos.shape[0]
+    Hp, Wp = shape[0] + 2 * pad, shape[1] + 2 * pad
+    occ = torch.zeros(B, Hp * Wp, dtype=torch.uint8, device=pos.device)
+    occ.scatter_(1, (pos[..., 0] + pad) * Wp + pos[..., 1] + pad, 1)
+    return occ.view(B, Hp, Wp)
 
 
 def field_of_view(
-    layer: torch.Tensor, dist_padded: torch.Tensor, pos: torch.Tensor, fov: int
+    static: torch.Tensor, occ: torch.Tensor, pos: torch.Tensor, fov: int
 ) -> torch.Tensor:
     """The 6-channel observation ``uint8 [B, M, 6, fov, fov]``.
 
@@ -62,33 +70,24 @@ def field_of_view(
     agent's goal by one.
 
     Args:
-        layer: output of :func:`layer_map`, padded by ``fov // 2 + 1``.
-        dist_padded: ``[B, M, Hp, Wp]`` distance maps padded by the same amount.
+        static: output of :func:`static_layers`, padded by ``fov // 2``.
+        occ: output of :func:`occupancy`, padded the same.
         pos: ``[B, M, 2]`` unpadded positions.
         fov: odd field-of-view size.
     """
     B, M = pos.shape[:2]
-    Wp = layer.shape[-1]
-    S = fov + 2  # one extra ring for the direction comparisons
-    k = torch.arange(S, device=pos.device)
-    rows = (pos[..., 0, None] + k)[..., :, None]  # [B, M, S, 1] (pad = fov // 2 + 1)
-    cols = (pos[..., 1, None] + k)[..., None, :]  # [B, M, 1, S]
-    idx = rows * Wp + cols  # [B, M, S, S]
-    dw = dist_padded.reshape(B, M, -1).gather(2, idx.view(B, M, -1)).view(B, M, S, S)
-    inner = idx[..., 1:-1, 1:-1].reshape(B, -1)
-    lw = layer.view(B, -1).gather(1, inner).view(B, M, fov, fov)
+    Wp = occ.shape[-1]
+    k = torch.arange(fov, device=pos.device)
+    idx = (pos[..., 0, None, None] + k[:, None]) * Wp + (pos[..., 1, None, None] + k)
+    idx = idx.view(B, M, fov * fov)
+    sw = static.reshape(B, M, -1).gather(2, idx).view(B, M, 1, fov, fov)
+    aw = occ.view(B, -1).gather(1, idx.view(B, -1)).view(B, M, fov, fov)
+    shifts = torch.tensor([_OBSTACLE_BIT, 0, 1, 2, 3], dtype=torch.uint8, device=pos.device)
     out = torch.empty(B, M, NUM_CHANNELS, fov, fov, dtype=torch.uint8, device=pos.device)
-    out[:, :, 0] = lw & 1
+    out[:, :, 1:] = (sw >> shifts.view(1, 1, 5, 1, 1)) & 1
+    out[:, :, 0] = aw
     c = fov // 2
     out[:, :, 0, c, c] = 0
-    out[:, :, 1] = lw >> 1
-    center = dw[..., 1:-1, 1:-1]
-    ok = center > 0
-    target = center - 1
-    out[:, :, 2] = (dw[..., :-2, 1:-1] == target) & ok
-    out[:, :, 3] = (dw[..., 2:, 1:-1] == target) & ok
-    out[:, :, 4] = (dw[..., 1:-1, :-2] == target) & ok
-    out[:, :, 5] = (dw[..., 1:-1, 2:] == target) & ok
     return out
 
 
