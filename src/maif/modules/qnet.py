@@ -186,8 +186,9 @@ class RelativePositionEncoder(nn.Module):
         lead = flat.shape[:-2]
         flat = flat.reshape(-1, self.num_channels, flat.shape[-1])
         w = weight.reshape(-1, 1, weight.shape[-1]).expand_as(flat)
-        img = torch.zeros(flat.shape[0], self.num_channels, side * side, dtype=w.dtype,
-                          device=w.device)
+        img = torch.zeros(
+            flat.shape[0], self.num_channels, side * side, dtype=w.dtype, device=w.device
+        )
         img.scatter_add_(-1, flat, w)
         return img.reshape(*lead, self.num_channels, side, side)
 

@@ -344,11 +344,16 @@ class EnvelopeMeanFieldLoss(LossModule):
         idx = q_star[..., None, None].expand(N, P, 1, team_tgt.shape[-1])
         return team_tgt.gather(2, idx).squeeze(2), q_star
 
-    @dispatch
-    def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        """Compute the loss on a batch of transitions ``[*B]`` and write ``td_error``."""
+    def compute_td(self, tensordict: TensorDictBase) -> TensorDict:
+        """Preferences, prediction and envelope target of a batch of transitions ``[*B]``.
+
+        Returns:
+            a tensordict ``[N]`` (``N = prod(B)``) with ``preferences [N, P, K]``,
+            ``prediction [N, P, K]`` (``sum_j Q(s^j, a^j, abar^j, omega_p)``, with gradients),
+            ``target [N, P, K]`` (the detached operator target) and ``choice [N, P]`` (the
+            index of the envelope's ``omega*`` among the ``P`` candidates).
+        """
         k = self.tensor_keys
-        batch_shape = tensordict.batch_size
         flat = tensordict.reshape(-1)
         own = flat.get(k.preference)
         reward = flat.get(("next", k.reward))
@@ -364,9 +369,13 @@ class EnvelopeMeanFieldLoss(LossModule):
         # online prediction: Qhat[n, p] = sum_j Q(s^j, a^j, abar^j, omega_p)
         q = self._action_values(cur, prefs, self.value_network_params)  # [N, P, M, A, K]
         action = flat.get(k.action).to(q.dtype)  # [N, M, A]
+        if action.shape[-1] != q.shape[-2]:
+            raise ValueError(
+                f"action has {action.shape[-1]} choices but the network gives {q.shape[-2]}"
+            )
         pred = self.team_reduction((q * action[:, None, ..., None]).sum(-2))  # [N, P, K]
 
-        bootstrap, _ = self.envelope_target(nxt, prefs)
+        bootstrap, choice = self.envelope_target(nxt, prefs)
         team_reward = reward.sum(-2).to(q.dtype)  # [N, K]
         terminated = flat.get(("next", k.terminated)).reshape(N, 1, -1)[..., :1]
         done = flat.get(("next", k.done), terminated).reshape(N, 1, -1)[..., :1]
@@ -385,6 +394,18 @@ class EnvelopeMeanFieldLoss(LossModule):
             scratch.set("steps_to_next_obs", steps.reshape(N, 1, 1).expand(N, P, K).contiguous())
         with torch.no_grad():
             target = self.value_estimator.value_estimate(scratch, next_value=bootstrap)
+        return TensorDict(
+            preferences=prefs, prediction=pred, target=target, choice=choice, batch_size=[N]
+        )
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        """Compute the loss on a batch of transitions ``[*B]`` and write ``td_error``."""
+        k = self.tensor_keys
+        batch_shape = tensordict.batch_size
+        terms = self.compute_td(tensordict)
+        prefs, pred, target = terms["preferences"], terms["prediction"], terms["target"]
+        N = prefs.shape[0]
 
         td_err = target - pred  # [N, P, K]
         l_a = td_err.pow(2).sum(-1)  # [N, P]
@@ -399,9 +420,9 @@ class EnvelopeMeanFieldLoss(LossModule):
 
         weights = None
         if self.use_prioritized_weights in (True, "auto"):
-            w = flat.get(k.priority_weight, None)
+            w = tensordict.reshape(-1).get(k.priority_weight, None)
             if w is not None:
-                weights = w.reshape(N).to(q.dtype)
+                weights = w.reshape(N).to(pred.dtype)
             elif self.use_prioritized_weights is True:
                 raise KeyError(f"use_prioritized_weights=True but {k.priority_weight!r} is missing")
         loss_a = self._reduce_loss(per_a, weights=weights)

@@ -1,0 +1,352 @@
+"""EnvelopeMeanFieldLoss, in the style of torchrl's loss tests."""
+
+from __future__ import annotations
+
+import itertools
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import LazyTensorStorage, TensorDictPrioritizedReplayBuffer
+from torchrl.objectives import HardUpdate, SoftUpdate
+
+from maif.modules import MFQNetwork, make_mfq_value_network
+from maif.objectives import (
+    EnvelopeMeanFieldLoss,
+    HomotopySchedule,
+    TeamMean,
+    TeamSum,
+)
+
+# helper modules next to this file (pytest runs with --import-mode=importlib)
+sys.path.insert(0, str(Path(__file__).parent))
+from mock_batch import make_transitions  # noqa: E402
+
+pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
+
+
+@pytest.fixture(autouse=True)
+def _seed_and_threads():
+    torch.manual_seed(0)
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)  # small matmuls; shared 2-core machines
+    yield
+    torch.set_num_threads(n)
+
+
+def make_loss(num_actions: int = 5, **kwargs) -> EnvelopeMeanFieldLoss:
+    net = make_mfq_value_network(MFQNetwork(num_actions=num_actions))
+    loss = EnvelopeMeanFieldLoss(net, **kwargs)
+    loss.make_value_estimator(gamma=0.9)
+    return loss
+
+
+class FixedSampler:
+    """A deterministic Omega: the same preferences for every transition."""
+
+    def __init__(self, prefs: torch.Tensor) -> None:
+        self.prefs = prefs
+
+    def __call__(self, shape, device):
+        return self.prefs.expand(*shape, self.prefs.shape[-1]).clone()
+
+
+# ----------------------------------------------------------------------------- keys
+
+
+def test_set_keys_round_trip_and_unknown_key():
+    loss = make_loss()
+    default = loss.tensor_keys.reward
+    loss.set_keys(reward=("agents", "vec_reward"), priority="prio")
+    assert loss.tensor_keys.reward == ("agents", "vec_reward")
+    assert ("next", ("agents", "vec_reward")) in loss.in_keys
+    loss.set_keys(reward=None)
+    assert loss.tensor_keys.reward == default
+    with pytest.raises(ValueError, match="not an accepted tensordict key"):
+        loss.set_keys(not_a_key="x")
+
+
+def test_nested_keys():
+    loss = make_loss(num_preferences=2)
+    loss.set_keys(reward=("agents", "team", "reward"), priority=("stats", "td_error"))
+    data = make_transitions(4, 3)
+    data["next", "agents", "team"] = TensorDict(
+        {"reward": data["next", "agents", "reward"]}, [4, 3]
+    )
+    del data["next", "agents", "reward"]
+    out = loss(data)
+    assert torch.isfinite(out["loss_a"])
+    assert data["stats", "td_error"].shape == (4,)
+
+
+def test_preference_key_must_be_read_by_network():
+    loss = make_loss()
+    loss.set_keys(preference="other_preference")
+    data = make_transitions(2, 2)
+    data["other_preference"] = data["preference"]
+    with pytest.raises(ValueError, match="does not read the preference key"):
+        loss(data)
+
+
+# ----------------------------------------------------------------------------- params
+
+
+def test_gradients_only_on_online_params():
+    loss = make_loss(num_preferences=3)
+    out = loss(make_transitions(4, 3))
+    (out["loss_a"] + out["loss_b"]).backward()
+    grads = [p.grad for p in loss.value_network_params.values(True, True)]
+    assert all(g is not None for g in grads)
+    assert any(g.abs().sum() > 0 for g in grads)
+    for p in loss.target_value_network_params.values(True, True):
+        assert p.grad is None
+    # the loss's parameters are the online ones only
+    n_online = sum(p.numel() for p in loss.value_network_params.values(True, True))
+    assert sum(p.numel() for p in loss.parameters()) == n_online
+
+
+@pytest.mark.parametrize("updater_cls", [SoftUpdate, HardUpdate])
+def test_target_changes_only_when_updater_steps(updater_cls):
+    loss = make_loss(num_preferences=2)
+    if updater_cls is SoftUpdate:
+        updater = SoftUpdate(loss, tau=0.5)
+    else:
+        updater = HardUpdate(loss, value_network_update_interval=2)
+    optim = torch.optim.SGD(loss.parameters(), lr=0.1)
+    target0 = loss.target_value_network_params.clone()
+    out = loss(make_transitions(4, 2))
+    (out["loss_a"] + out["loss_b"]).backward()
+    optim.step()
+    assert (loss.target_value_network_params == target0).all()
+    online = loss.value_network_params.data
+    assert not (online == target0).all()
+    updater.step()
+    if updater_cls is HardUpdate:
+        updater.step()  # torchrl copies on the (interval + 1)-th call
+        assert (loss.target_value_network_params == target0).all()  # interval not reached
+        updater.step()
+        assert (loss.target_value_network_params == online).all()
+    else:
+        assert not (loss.target_value_network_params == target0).all()
+
+
+# ----------------------------------------------------------------------------- shapes
+
+
+@pytest.mark.parametrize("B,M,P", [(1, 1, 1), (3, 4, 2), (2, 7, 5)])
+def test_shapes(B, M, P):
+    loss = make_loss(num_preferences=P)
+    data = make_transitions(B, M)
+    terms = loss.compute_td(data)
+    assert terms["preferences"].shape == (B, P + 1, 2)
+    assert terms["prediction"].shape == (B, P + 1, 2)
+    assert terms["target"].shape == (B, P + 1, 2)
+    assert terms["choice"].shape == (B, P + 1)
+    out = loss(data)
+    assert out["loss_a"].shape == () and out["loss_b"].shape == ()
+    assert data["td_error"].shape == (B,)
+
+
+def test_time_batch_and_reduction_none():
+    loss = make_loss(num_preferences=2, reduction="none")
+    data = make_transitions((2, 3), 2)
+    out = loss(data)
+    assert out["loss_a"].shape == (2, 3)
+    assert data["td_error"].shape == (2, 3)
+
+
+def test_own_preference_is_first_candidate():
+    loss = make_loss(num_preferences=3)
+    data = make_transitions(5, 2)
+    prefs = loss.compute_td(data)["preferences"]
+    torch.testing.assert_close(prefs[:, 0], data["preference"])
+    torch.testing.assert_close(prefs.sum(-1), torch.ones(5, 4))
+    loss2 = make_loss(num_preferences=3, include_own_preference=False)
+    assert loss2.compute_td(data)["preferences"].shape == (5, 3, 2)
+
+
+# ----------------------------------------------------------------------------- the operator
+
+
+def _q(net, agents: TensorDict, pref: torch.Tensor) -> torch.Tensor:
+    """Q [M, A, K] of one state ``agents [M]`` under one preference ``[K]``."""
+    td = TensorDict({"agents": agents.unsqueeze(0).clone(), "preference": pref[None]}, [1])
+    return net(td)["agents", "action_value"][0]
+
+
+@pytest.mark.parametrize("double_q", [True, False])
+def test_envelope_target_equals_brute_force(double_q):
+    A, M, B, gamma = 3, 2, 3, 0.9
+    extra = torch.tensor([[0.1, 0.9], [0.8, 0.2]])
+    loss = make_loss(
+        num_actions=A, num_preferences=2, preference_sampler=FixedSampler(extra), double_q=double_q
+    )
+    # make the target network differ from the online one
+    with torch.no_grad():
+        for p in loss.target_value_network_params.values(True, True):
+            p.add_(0.3 * torch.randn_like(p))
+    term = torch.tensor([[False], [True], [False]])
+    trunc = torch.tensor([[False], [False], [True]])
+    data = make_transitions(B, M, num_actions=A, terminated=term, truncated=trunc)
+    terms = loss.compute_td(data)
+
+    net = loss.value_network
+    online, target_p = loss.value_network_params, loss.target_value_network_params
+    for n in range(B):
+        W = torch.cat([data["preference"][n : n + 1], extra])  # [P, K]
+        with online.to_module(net):
+            q_now = [_q(net, data["agents"][n], w) for w in W]
+            q_sel = [_q(net, data["next", "agents"][n], w) for w in W]
+        with target_p.to_module(net):
+            q_tgt = [_q(net, data["next", "agents"][n], w) for w in W]
+        if not double_q:
+            q_sel = q_tgt
+        a = data["agents", "action"][n].argmax(-1)
+        r = data["next", "agents", "reward"][n].sum(0)
+        for p, w in enumerate(W):
+            best, arg = -float("inf"), None
+            for q in range(len(W)):
+                for joint in itertools.product(range(A), repeat=M):
+                    val = sum(float(w @ q_sel[q][j, joint[j]].detach()) for j in range(M))
+                    if val > best:
+                        best, arg = val, (q, joint)
+            q_star, a_star = arg
+            boot = sum(q_tgt[q_star][j, a_star[j]] for j in range(M))
+            y = r + gamma * (0.0 if term[n] else 1.0) * boot
+            pred = sum(q_now[p][j, a[j]] for j in range(M))
+            torch.testing.assert_close(terms["target"][n, p], y.detach(), atol=1e-4, rtol=1e-4)
+            torch.testing.assert_close(terms["prediction"][n, p], pred, atol=1e-4, rtol=1e-4)
+            assert int(terms["choice"][n, p]) == q_star
+
+
+def test_terminated_has_no_bootstrap_truncated_has():
+    term = torch.tensor([[True], [False]])
+    trunc = torch.tensor([[False], [True]])
+    loss = make_loss(num_preferences=2)
+    data = make_transitions(2, 3, terminated=term, truncated=trunc)
+    target = loss.compute_td(data)["target"]
+    team_r = data["next", "agents", "reward"].sum(-2)
+    torch.testing.assert_close(target[0], team_r[0].expand(3, 2))
+    assert not torch.allclose(target[1], team_r[1].expand(3, 2))
+
+
+def test_gamma_is_carried_by_value_estimator():
+    loss = make_loss(num_preferences=1)
+    data = make_transitions(3, 2)
+    loss.make_value_estimator(gamma=0.0)
+    assert loss.gamma == 0.0
+    target = loss.compute_td(data)["target"]
+    torch.testing.assert_close(
+        target, data["next", "agents", "reward"].sum(-2).unsqueeze(1).expand(3, 2, 2)
+    )
+    loss.make_value_estimator(gamma=0.5)
+    assert loss.gamma == 0.5
+
+
+def test_team_reduction_is_pluggable():
+    data = make_transitions(3, 4)
+    torch.manual_seed(1)
+    t_sum = make_loss(num_preferences=0, team_reduction=TeamSum())
+    t_mean = EnvelopeMeanFieldLoss(
+        t_sum.value_network, num_preferences=0, team_reduction=TeamMean()
+    )
+    t_mean.make_value_estimator(gamma=0.9)
+    s, m = t_sum.compute_td(data), t_mean.compute_td(data)
+    torch.testing.assert_close(s["prediction"], 4 * m["prediction"])
+
+
+# ----------------------------------------------------------------------------- homotopy
+
+
+def _grads(loss, value):
+    loss.zero_grad()
+    value.backward()
+    return torch.cat([p.grad.flatten() for p in loss.value_network_params.values(True, True)])
+
+
+def test_homotopy_endpoints():
+    data = make_transitions(4, 3)
+    sampler = FixedSampler(torch.tensor([[0.3, 0.7], [0.6, 0.4]]))
+    loss = make_loss(num_preferences=2, preference_sampler=sampler)
+
+    loss.zeta = 0.0
+    out = loss(data.clone())
+    assert float(out["loss_b"]) == 0.0
+    torch.testing.assert_close(out["loss_a"].detach(), out["l_a"])
+    terms = loss.compute_td(data.clone())
+    l_a = (terms["target"] - terms["prediction"]).pow(2).sum(-1).mean()
+    torch.testing.assert_close(
+        _grads(loss, out["loss_a"] + out["loss_b"]), _grads(loss, l_a), atol=1e-6, rtol=1e-5
+    )
+
+    loss.zeta = 1.0
+    out = loss(data.clone())
+    assert float(out["loss_a"]) == 0.0
+    torch.testing.assert_close(out["loss_b"].detach(), out["l_b"])
+    terms = loss.compute_td(data.clone())
+    l_b = (terms["preferences"] * (terms["target"] - terms["prediction"])).sum(-1).abs().mean()
+    torch.testing.assert_close(
+        _grads(loss, out["loss_a"] + out["loss_b"]), _grads(loss, l_b), atol=1e-6, rtol=1e-5
+    )
+
+
+def test_homotopy_schedule_steps_zeta():
+    loss = make_loss()
+    h = HomotopySchedule(loss, 4)
+    assert float(loss.zeta) == 0.0
+    h.step(2)
+    assert float(loss.zeta) == 0.5
+    h.step(10)
+    assert float(loss.zeta) == 1.0
+    with pytest.raises(ValueError):
+        HomotopySchedule(loss, 4, end=2.0)
+
+
+# ----------------------------------------------------------------------------- priority, input
+
+
+def test_td_error_feeds_prioritized_buffer():
+    loss = make_loss(num_preferences=2)
+    rb = TensorDictPrioritizedReplayBuffer(
+        alpha=0.7, beta=0.5, storage=LazyTensorStorage(64), batch_size=8
+    )
+    rb.extend(make_transitions(32, 2))
+    batch = rb.sample()
+    assert "priority_weight" in batch.keys()
+    out = loss(batch)
+    assert torch.isfinite(out["loss_a"])
+    assert batch["td_error"].shape == (8,)
+    rb.update_tensordict_priority(batch)
+
+
+def test_bad_input_raises():
+    loss = make_loss()
+    data = make_transitions(2, 2)
+    data["preference"] = torch.tensor([[0.5, 0.6], [0.5, 0.5]])
+    with pytest.raises(ValueError, match="simplex"):
+        loss(data)
+    data = make_transitions(2, 2)
+    data["next", "agents", "reward"] = torch.zeros(2, 2, 3)
+    with pytest.raises(ValueError, match="reward"):
+        loss(data)
+    with pytest.raises(ValueError, match="at least one preference"):
+        EnvelopeMeanFieldLoss(loss.value_network, num_preferences=0, include_own_preference=False)
+    with pytest.raises(ValueError, match="tensordict module"):
+        EnvelopeMeanFieldLoss(torch.nn.Linear(2, 2))
+
+
+def test_loss_decreases_on_fixed_batch():
+    loss = make_loss(num_preferences=2)
+    data = make_transitions(16, 2)
+    optim = torch.optim.Adam(loss.parameters(), lr=1e-3)
+    first = None
+    for _ in range(30):
+        out = loss(data.clone())
+        total = out["loss_a"] + out["loss_b"]
+        first = float(total) if first is None else first
+        optim.zero_grad()
+        total.backward()
+        optim.step()
+    assert float(total) < first
