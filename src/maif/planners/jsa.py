@@ -32,8 +32,6 @@ from __future__ import annotations
 import heapq
 import math
 
-import numpy as np
-
 from maif.planners.common import Deadline, Instance, Plan, run_planner
 from maif.planners.joint import JointSpace
 
@@ -157,5 +155,3 @@ class JSA:
             lambda inst, dl: self.plan_static(inst, dl, stats), instance, self.time_limit_s, stats
         )
 
-
-_ = np  # numpy is part of the public return types (paths)

@@ -1,0 +1,93 @@
+"""``maif evaluate``: run a registered solver on an instance set and write its solution set.
+
+Usage (hydra-style ``key=value`` overrides)::
+
+    maif evaluate solver=spp|swarm|jsa|... instances=DIR out=DIR [solver.KEY=VALUE ...]
+        [workers=N] [limit=N] [progress=true|false]
+
+``solver.lam`` (spp), ``solver.w`` (swarm), ``solver.epsilon`` (jsa) and ``solver.time_limit_s``
+(all; default 300 s, the paper's 5 minutes per instance) are the common options; every
+registered solver lists the ones it accepts in its error message. ``workers`` runs instances in
+parallel processes; ``limit`` evaluates only the first ``N`` instances. Values are parsed as
+YAML scalars (``0.5`` is a float, ``true`` a bool, ``null`` is ``None``).
+
+Example:
+    >>> import tempfile
+    >>> from maif.envs.grid import parse_map
+    >>> from maif.data import make_instance_set, save_instances
+    >>> src, dst = tempfile.mkdtemp(), tempfile.mkdtemp()
+    >>> _ = save_instances(make_instance_set(**parse_map("a.A")), src)
+    >>> evaluate_main(["solver=spp", "solver.lam=0.9", f"instances={src}", f"out={dst}",
+    ...                "progress=false"])
+    0
+"""
+
+from __future__ import annotations
+
+import logging
+
+import yaml
+
+from maif.data.instances import load_instances
+from maif.evaluation.runner import evaluate_to_dir
+from maif.evaluation.solvers import available_solvers, make_solver
+
+__all__ = ["evaluate_main", "parse_overrides"]
+
+log = logging.getLogger(__name__)
+
+_TOP = {"solver", "instances", "out", "workers", "limit", "progress"}
+
+
+def parse_overrides(argv: list[str]) -> tuple[dict, dict]:
+    """Split ``key=value`` arguments into top-level settings and ``solver.*`` options.
+
+    Example:
+        >>> parse_overrides(["solver=spp", "solver.lam=0.3", "workers=2"])
+        ({'solver': 'spp', 'workers': 2}, {'lam': 0.3})
+    """
+    top: dict = {}
+    opts: dict = {}
+    for arg in argv:
+        key, sep, raw = arg.partition("=")
+        key = key.strip().lstrip("+")
+        if not sep or not key:
+            raise ValueError(f"arguments are key=value overrides, got {arg!r}")
+        try:
+            value = yaml.safe_load(raw) if raw.strip() else ""
+        except yaml.YAMLError:
+            value = raw
+        if key.startswith("solver."):
+            opts[key[len("solver."):]] = value
+        elif key in _TOP:
+            top[key] = value
+        else:
+            raise ValueError(f"unknown key {key!r}; expected one of {sorted(_TOP)} or solver.KEY")
+    return top, opts
+
+
+def evaluate_main(argv: list[str]) -> int:
+    """Entry point of ``maif evaluate``; returns the exit code (errors raise ``ValueError``)."""
+    if any(a in ("-h", "--help") for a in argv):
+        log.info(__doc__)
+        return 0
+    top, opts = parse_overrides(argv)
+    missing = [k for k in ("solver", "instances", "out") if k not in top]
+    if missing:
+        raise ValueError(
+            f"missing {missing}; usage: maif evaluate solver=NAME instances=DIR out=DIR "
+            f"[solver.KEY=VALUE ...] (solvers: {', '.join(available_solvers())})"
+        )
+    name = str(top["solver"])
+    opts.setdefault("time_limit_s", 300.0)
+    solver = make_solver(name, **opts)
+    workers = int(top.get("workers", 1))
+    td = load_instances(top["instances"])
+    limit = top.get("limit")
+    if limit is not None:
+        if int(limit) < 1:
+            raise ValueError(f"limit must be >= 1, got {limit}")
+        td = td[: int(limit)]
+    evaluate_to_dir(solver, td, top["out"], workers=workers,
+                    progress=bool(top.get("progress", True)))
+    return 0

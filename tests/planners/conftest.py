@@ -1,0 +1,19 @@
+"""Fixtures of the planner tests."""
+
+from __future__ import annotations
+
+import pytest
+
+from maif.envs.generator import InstanceGenerator
+from maif.planners.common import Instance
+
+
+def _instances(n=3, seed=0, **kw) -> list[Instance]:
+    td = InstanceGenerator(seed=seed, **kw).sample(n)
+    return [Instance.from_tensordict(td, k) for k in range(n)]
+
+
+@pytest.fixture
+def make_instances():
+    """``make_instances(n, seed, **InstanceGenerator kwargs) -> list[Instance]``."""
+    return _instances
