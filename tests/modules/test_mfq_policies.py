@@ -1,0 +1,141 @@
+"""Preference-conditioned policies: scalarisation, greedy, Boltzmann, epsilon, a Collector."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torchrl.collectors import Collector
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from maif.modules import (
+    BoltzmannExploration,
+    EpsilonGreedy,
+    GreedyAction,
+    Scalarize,
+    make_mfq_policy,
+    make_mfq_value_network,
+)
+from maif.objectives import EnvelopeMeanFieldLoss
+
+# helper modules next to this file (pytest runs with --import-mode=importlib)
+sys.path.insert(0, str(Path(__file__).parent))
+from mock_env import MockMAiFEnv  # noqa: E402
+
+pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
+
+
+@pytest.fixture(autouse=True)
+def _seed_and_threads():
+    torch.manual_seed(0)
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def q_td(q: torch.Tensor, pref: torch.Tensor) -> TensorDict:
+    B, M = q.shape[:2]
+    return TensorDict(
+        {"preference": pref, "agents": TensorDict({"action_value": q}, [B, M])}, [B]
+    )
+
+
+class FixedQ(torch.nn.Module):
+    """A 'value network' returning fixed vector Q-values."""
+
+    def __init__(self, q: torch.Tensor) -> None:
+        super().__init__()
+        self.register_buffer("q", q)
+
+    def forward(self, preference: torch.Tensor) -> torch.Tensor:
+        return self.q
+
+
+def fixed_policy(q: torch.Tensor, **kwargs):
+    value_net = TensorDictModule(
+        FixedQ(q), in_keys=["preference"], out_keys=[("agents", "action_value")]
+    )
+    return make_mfq_policy(value_net, **kwargs)
+
+
+def test_scalarize_and_greedy_follow_preference():
+    # action 0 is best for objective 0, action 1 for objective 1
+    q = torch.zeros(2, 1, 5, 2)
+    q[:, :, 0, 0] = 1.0
+    q[:, :, 1, 1] = 1.0
+    td = q_td(q, torch.tensor([[0.9, 0.1], [0.1, 0.9]]))
+    td = GreedyAction()(Scalarize()(td))
+    assert td["agents", "action"].argmax(-1)[:, 0].tolist() == [0, 1]
+    assert td["agents", "action"].sum(-1).eq(1).all()
+    torch.testing.assert_close(td["agents", "chosen_action_value"], torch.full((2, 1, 1), 0.9))
+
+
+def test_exploration_off_in_deterministic_mode():
+    q = torch.randn(3, 4, 5, 2)
+    pref = torch.tensor([[0.5, 0.5]] * 3)
+    greedy = fixed_policy(q, exploration="greedy")(q_td(q, pref))["agents", "action"]
+    for kind in ("boltzmann", "epsilon"):
+        policy = fixed_policy(q, exploration=kind, beta_init=0.0, eps_init=1.0)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            a = policy(q_td(q, pref))["agents", "action"]
+        assert torch.equal(a, greedy)
+
+
+def test_boltzmann_matches_softmax():
+    v = torch.tensor([0.0, 1.0, 2.0, 0.5, -1.0])
+    beta = 1.5
+    n = 20000
+    td = TensorDict(
+        {"agents": TensorDict({"scalar_action_value": v.expand(n, 1, 5).clone()}, [n, 1])}, [n]
+    )
+    with set_exploration_type(ExplorationType.RANDOM):
+        a = BoltzmannExploration(beta)(td)["agents", "action"]
+    freq = a.float().mean((0, 1))
+    torch.testing.assert_close(freq, torch.softmax(beta * v, -1), atol=0.015, rtol=0.0)
+
+
+def test_boltzmann_schedule_and_epsilon_extremes():
+    b = BoltzmannExploration(0.5, 8.0, annealing_num_steps=4)
+    b.step(2)
+    assert float(b.beta) == pytest.approx(2.0)
+    b.step(10)
+    assert float(b.beta) == pytest.approx(8.0)
+    e = EpsilonGreedy(1.0, 0.0, annealing_num_steps=10)
+    e.step(5)
+    assert float(e.epsilon) == pytest.approx(0.5)
+    a = torch.nn.functional.one_hot(torch.zeros(4000, 1, dtype=torch.long), 5)
+    td = TensorDict({"agents": TensorDict({"action": a}, [4000, 1])}, [4000])
+    e.step(5)  # epsilon = 0: greedy kept
+    assert torch.equal(e(td.clone())["agents", "action"], a)
+    full = EpsilonGreedy(1.0)(td.clone())["agents", "action"]
+    assert full.sum(-1).eq(1).all()
+    assert full.float().mean((0, 1)).min() > 0.15
+    with pytest.raises(ValueError):
+        EpsilonGreedy(1.5)
+    with pytest.raises(ValueError):
+        make_mfq_policy(make_mfq_value_network(), exploration="softmax")
+
+
+def test_policy_in_collector_and_loss_on_its_batch():
+    env = MockMAiFEnv(B=2, M=3, max_steps=4)
+    value_net = make_mfq_value_network()
+    policy = make_mfq_policy(value_net, exploration="boltzmann", beta_init=1.0)
+    collector = Collector(
+        env, policy, frames_per_batch=8, total_frames=16, auto_register_policy_transforms=False
+    )
+    batches = []
+    for data in collector:
+        batches.append(data)
+    collector.shutdown()
+    data = batches[0].reshape(-1)
+    assert data["agents", "action"].shape[-2:] == (3, 5)
+    assert data["agents", "action"].sum(-1).eq(1).all()
+    loss = EnvelopeMeanFieldLoss(value_net, num_preferences=2)
+    out = loss(data)
+    (out["loss_a"] + out["loss_b"]).backward()
+    assert data["td_error"].shape == data.batch_size
