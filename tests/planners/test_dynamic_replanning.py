@@ -26,10 +26,14 @@ def test_golden_wait_then_go_back(planner):
 
 @pytest.mark.parametrize("planner", PLANNERS, ids=lambda p: p.name)
 def test_switch_before_arrival_replans_from_current_positions(planner):
-    inst = Instance.from_map("""
+    inst = Instance.from_map(
+        """
         ab......
         ......AB
-    """, goals_switch=np.array([[0, 6], [0, 7]]), switch_step=3)
+    """,
+        goals_switch=np.array([[0, 6], [0, 7]]),
+        switch_step=3,
+    )
     plan = planner.solve(inst)
     m = validate_solution(inst, plan.paths)
     # the first plan is cut at t=3 (nobody has arrived: distance 7); from there the new goals
@@ -39,8 +43,9 @@ def test_switch_before_arrival_replans_from_current_positions(planner):
 
 
 def test_random_dynamic_instances(make_instances):
-    insts = make_instances(3, seed=5, map_size=20, formation_size=5, num_agents=6, dynamic=True,
-                           switch_step=10)
+    insts = make_instances(
+        3, seed=5, map_size=20, formation_size=5, num_agents=6, dynamic=True, switch_step=10
+    )
     for inst in insts:
         assert inst.dynamic and inst.switch_step == 10
         for planner in (SPP(lam=0.5), SWARM(w=1.0)):

@@ -43,8 +43,7 @@ def brute_force(inst: Instance, max_t: int) -> set[tuple[int, int]]:
 
 def non_dominated(points):
     return sorted(
-        p for p in points
-        if not any(q[0] <= p[0] and q[1] <= p[1] and q != p for q in points)
+        p for p in points if not any(q[0] <= p[0] and q[1] <= p[1] and q != p for q in points)
     )
 
 
@@ -119,15 +118,19 @@ def test_jsa_three_agents_and_limits():
     assert (m["makespan"], m["F_avg"]) == (6.0, 0.0)  # rigid translation
     with pytest.raises(ValueError, match="epsilon"):
         JSA(epsilon=0.9)
-    big = Instance(np.zeros((4, 4), dtype=bool), np.array([[0, i] for i in range(4)] + [[1, 0]]),
-                   np.array([[3, i] for i in range(4)] + [[2, 0]]))
+    big = Instance(
+        np.zeros((4, 4), dtype=bool),
+        np.array([[0, i] for i in range(4)] + [[1, 0]]),
+        np.array([[3, i] for i in range(4)] + [[2, 0]]),
+    )
     assert JSA(max_agents=4).solve(big).status == "failed"
 
 
 @pytest.mark.slow
 def test_jsa_paper_trade_off_setting(make_instances):
-    for inst in make_instances(2, seed=0, map_size=20, formation_size=3, num_agents=3,
-                               density=0.15):
+    for inst in make_instances(
+        2, seed=0, map_size=20, formation_size=3, num_agents=3, density=0.15
+    ):
         last = None
         for eps in (1.0, 1.4, 1.8):
             plan = JSA(epsilon=eps, time_limit_s=60).solve(inst)

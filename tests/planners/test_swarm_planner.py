@@ -73,8 +73,9 @@ def test_swarm_obstacle_free_keeps_formation():
         plan = SWARM(w=1.0).solve(inst)
         m = validate_solution(inst, plan.paths)
         assert m["F_avg"] == 0.0 and m["makespan"] == 2 * (L - f)
-        dev = formation_deviation(torch.from_numpy(plan.paths).transpose(0, 1),
-                                  torch.from_numpy(inst.goals))
+        dev = formation_deviation(
+            torch.from_numpy(plan.paths).transpose(0, 1), torch.from_numpy(inst.goals)
+        )
         assert (dev == 0).all()
 
 

@@ -14,11 +14,11 @@ LINE = Instance.from_map("""
 """)
 
 
-def P(*agents):
+def pth(*agents):
     return np.array(agents, dtype=np.int64)
 
 
-GOOD = P(
+GOOD = pth(
     [[0, 0], [0, 1], [0, 2], [1, 2]],
     [[0, 1], [0, 2], [0, 3], [1, 3]],
 )
@@ -37,14 +37,14 @@ def test_padding_after_makespan_is_allowed():
 
 def test_deviation_is_counted():
     # a walks into b's start while b waits there: a vertex collision
-    paths = P(
+    paths = pth(
         [[0, 0], [0, 1], [0, 2], [1, 2], [1, 2]],
         [[0, 1], [0, 1], [0, 2], [0, 3], [1, 3]],
     )
     with pytest.raises(InvalidSolutionError, match="vertex collision"):
         check_paths(LINE, paths)
     # a goes down first and b lags one step behind: F = 1 at t = 1, 2, 3
-    paths = P(
+    paths = pth(
         [[0, 0], [1, 0], [1, 1], [1, 2], [1, 2]],
         [[0, 1], [0, 1], [0, 2], [0, 3], [1, 3]],
     )
@@ -57,13 +57,15 @@ def test_deviation_is_counted():
 @pytest.mark.parametrize(
     "paths, match",
     [
-        (P([[0, 1], [0, 2], [0, 2], [1, 2]], [[0, 1], [0, 2], [0, 3], [1, 3]]), "starts at"),
-        (P([[0, 0], [0, 2], [0, 2], [1, 2]], [[0, 1], [0, 1], [0, 3], [1, 3]]), "jumps"),
-        (P([[0, 0], [0, 1], [0, 1], [1, 1]], [[0, 1], [0, 0], [0, 0], [1, 0]]), "swap"),
-        (P([[0, 0], [0, 0], [0, 0]], [[0, 1], [0, 2], [0, 3]]), "never reached"),
-        (P([[0, 0], [0, 1], [0, 2], [1, 2], [1, 1]], [[0, 1], [0, 2], [0, 3], [1, 3], [1, 3]]),
-         "move after"),
-        (P([[0, 0], [0, -1]], [[0, 1], [0, 1]]), "leaves"),
+        (pth([[0, 1], [0, 2], [0, 2], [1, 2]], [[0, 1], [0, 2], [0, 3], [1, 3]]), "starts at"),
+        (pth([[0, 0], [0, 2], [0, 2], [1, 2]], [[0, 1], [0, 1], [0, 3], [1, 3]]), "jumps"),
+        (pth([[0, 0], [0, 1], [0, 1], [1, 1]], [[0, 1], [0, 0], [0, 0], [1, 0]]), "swap"),
+        (pth([[0, 0], [0, 0], [0, 0]], [[0, 1], [0, 2], [0, 3]]), "never reached"),
+        (
+            pth([[0, 0], [0, 1], [0, 2], [1, 2], [1, 1]], [[0, 1], [0, 2], [0, 3], [1, 3], [1, 3]]),
+            "move after",
+        ),
+        (pth([[0, 0], [0, -1]], [[0, 1], [0, 1]]), "leaves"),
     ],
 )
 def test_rule_violations(paths, match):
@@ -74,7 +76,7 @@ def test_rule_violations(paths, match):
 def test_obstacles_and_shape():
     inst = Instance.from_map("a#A")
     with pytest.raises(InvalidSolutionError, match="obstacle"):
-        check_paths(inst, P([[0, 0], [0, 1], [0, 2]]))
+        check_paths(inst, pth([[0, 0], [0, 1], [0, 2]]))
     with pytest.raises(InvalidSolutionError, match="must be"):
         check_paths(inst, np.zeros((2, 3, 2), dtype=np.int64))
 
@@ -86,15 +88,17 @@ def test_following_and_rotation_are_legal():
     rot = np.stack([starts, np.roll(starts, -1, axis=0)], axis=1)
     assert check_paths(inst, rot) == 1
     follow = Instance.from_map("ab.AB")
-    assert check_paths(follow, P([[0, 0], [0, 1], [0, 2], [0, 3]],
-                                 [[0, 1], [0, 2], [0, 3], [0, 4]])) == 3
+    assert (
+        check_paths(follow, pth([[0, 0], [0, 1], [0, 2], [0, 3]], [[0, 1], [0, 2], [0, 3], [0, 4]]))
+        == 3
+    )
 
 
 def test_dynamic_switch_rules():
     inst = Instance.from_map("a.A", goals_switch=np.array([[0, 0]]), switch_step=3)
-    ok = P([[0, 0], [0, 1], [0, 2], [0, 2], [0, 1], [0, 0]])
+    ok = pth([[0, 0], [0, 1], [0, 2], [0, 2], [0, 1], [0, 0]])
     m = validate_solution(inst, ok)
     assert m["makespan"] == 5.0
     # on the first goal at t=2 but the switch is pending: not terminated, goals never reached
     with pytest.raises(InvalidSolutionError, match="never reached"):
-        check_paths(inst, P([[0, 0], [0, 1], [0, 2], [0, 2]]))
+        check_paths(inst, pth([[0, 0], [0, 1], [0, 2], [0, 2]]))

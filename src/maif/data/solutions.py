@@ -53,8 +53,12 @@ METRIC_COLUMNS: tuple[str, ...] = (
     "runtime_s",
 )
 
-_KEYS = {"paths": torch.int64, "success": torch.bool, "makespan": torch.int64,
-         "runtime_s": torch.float64}
+_KEYS = {
+    "paths": torch.int64,
+    "success": torch.bool,
+    "makespan": torch.int64,
+    "runtime_s": torch.float64,
+}
 
 
 def make_solution_set(
@@ -71,9 +75,7 @@ def make_solution_set(
     """
     N = len(paths)
     if len(makespan) != N or len(runtime_s) != N:
-        raise ValueError(
-            f"got {N} paths, {len(makespan)} makespans and {len(runtime_s)} runtimes"
-        )
+        raise ValueError(f"got {N} paths, {len(makespan)} makespans and {len(runtime_s)} runtimes")
     T1 = max([int(p.shape[1]) for p in paths if p is not None] or [1])
     out = torch.zeros(N, num_agents, T1, 2, dtype=torch.int64)
     success = torch.zeros(N, dtype=torch.bool)
@@ -84,16 +86,21 @@ def make_solution_set(
             continue
         p = torch.as_tensor(np.asarray(p), dtype=torch.int64)
         if p.ndim != 3 or p.shape[0] != num_agents or p.shape[2] != 2:
-            raise ValueError(f"instance {n}: paths must be [M={num_agents}, T+1, 2], got "
-                             f"{tuple(p.shape)}")
+            raise ValueError(
+                f"instance {n}: paths must be [M={num_agents}, T+1, 2], got {tuple(p.shape)}"
+            )
         out[n, :, : p.shape[1]] = p
         out[n, :, p.shape[1] :] = p[:, -1:]
         success[n] = int(makespan[n]) >= 0
     ms = torch.as_tensor([int(m) for m in makespan], dtype=torch.int64)
     ms = torch.where(success, ms, torch.full_like(ms, -1))
     td = TensorDict(
-        {"paths": out, "success": success, "makespan": ms,
-         "runtime_s": torch.as_tensor(list(runtime_s), dtype=torch.float64)},
+        {
+            "paths": out,
+            "success": success,
+            "makespan": ms,
+            "runtime_s": torch.as_tensor(list(runtime_s), dtype=torch.float64),
+        },
         batch_size=[N],
     )
     validate_solution_set(td)
@@ -135,9 +142,7 @@ def summarize(rows: Sequence[dict]) -> dict:
     for col in METRIC_COLUMNS[1:]:
         vals = [float(r[col]) for r in ok if col in r and not math.isnan(float(r[col]))]
         out[col] = (sum(vals) / len(vals)) if vals else None
-    out["runtime_s_all"] = (
-        sum(float(r.get("runtime_s", 0.0)) for r in rows) / n if n else None
-    )
+    out["runtime_s_all"] = sum(float(r.get("runtime_s", 0.0)) for r in rows) / n if n else None
     return out
 
 
@@ -199,12 +204,15 @@ def load_solutions(path: str | Path) -> tuple[TensorDict, list[dict], dict]:
     with open(path / "metrics.csv", newline="") as fh:
         reader = csv.DictReader(fh)
         if tuple(reader.fieldnames or ()) != METRIC_COLUMNS:
-            raise ValueError(f"{str(path)!r}: metrics.csv columns {reader.fieldnames} are not "
-                             f"{list(METRIC_COLUMNS)}")
+            raise ValueError(
+                f"{str(path)!r}: metrics.csv columns {reader.fieldnames} are not "
+                f"{list(METRIC_COLUMNS)}"
+            )
         rows = [{k: float(v) for k, v in r.items()} for r in reader]
     if len(rows) != td.batch_size[0]:
-        raise ValueError(f"{str(path)!r}: metrics.csv has {len(rows)} rows for "
-                         f"{td.batch_size[0]} instances")
+        raise ValueError(
+            f"{str(path)!r}: metrics.csv has {len(rows)} rows for {td.batch_size[0]} instances"
+        )
     try:
         with open(path / "summary.json") as fh:
             summary = json.load(fh)

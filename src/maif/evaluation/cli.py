@@ -58,7 +58,7 @@ def parse_overrides(argv: list[str]) -> tuple[dict, dict]:
         except yaml.YAMLError:
             value = raw
         if key.startswith("solver."):
-            opts[key[len("solver."):]] = value
+            opts[key[len("solver.") :]] = value
         elif key in _TOP:
             top[key] = value
         else:
@@ -88,6 +88,7 @@ def evaluate_main(argv: list[str]) -> int:
         if int(limit) < 1:
             raise ValueError(f"limit must be >= 1, got {limit}")
         td = td[: int(limit)]
-    evaluate_to_dir(solver, td, top["out"], workers=workers,
-                    progress=bool(top.get("progress", True)))
+    evaluate_to_dir(
+        solver, td, top["out"], workers=workers, progress=bool(top.get("progress", True))
+    )
     return 0

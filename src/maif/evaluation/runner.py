@@ -8,7 +8,8 @@ failure (``success = False``, ``makespan = -1``, ``nan`` metrics), never dropped
 counted in ``statuses`` and logged.
 
 Time limits: planners check their own ``time_limit_s`` cooperatively; in addition every
-per-instance call runs under a hard ``SIGALRM`` guard of ``1.2 * limit + 5`` seconds (POSIX,
+per-instance call runs under a hard ``SIGALRM`` guard of ``1.2 * limit + HARD_LIMIT_SLACK_S``
+seconds (POSIX,
 in worker processes and in the main thread), so a stuck solver cannot stall the run.
 
 Example:
@@ -55,16 +56,21 @@ def _alarm(signum, frame):  # pragma: no cover - only fires on stuck solvers
     raise _HardTimeoutError()
 
 
+#: Seconds added to ``1.2 * time_limit_s`` for the hard per-instance guard.
+HARD_LIMIT_SLACK_S = 5.0
+
+
 def _hard_limit(solver) -> float | None:
     lim = getattr(solver, "time_limit_s", None)
-    return None if lim is None else 1.2 * float(lim) + 5.0
+    return None if lim is None else 1.2 * float(lim) + HARD_LIMIT_SLACK_S
 
 
 def _solve_guarded(solver, inst: Instance) -> Plan:
     """``solver.solve(inst)`` with a hard alarm and every exception turned into a failure."""
     limit = _hard_limit(solver)
     use_alarm = (
-        limit is not None and hasattr(signal, "SIGALRM")
+        limit is not None
+        and hasattr(signal, "SIGALRM")
         and threading.current_thread() is threading.main_thread()
     )
     t0 = time.perf_counter()
@@ -77,8 +83,13 @@ def _solve_guarded(solver, inst: Instance) -> Plan:
     except _HardTimeoutError:
         plan = Plan(None, "timeout", time.perf_counter() - t0, {}, "hard time limit")
     except Exception as err:  # noqa: BLE001 - a crash is a failure, recorded and logged
-        plan = Plan(None, "error", time.perf_counter() - t0, {},
-                    f"{type(err).__name__}: {err}\n{traceback.format_exc()}")
+        plan = Plan(
+            None,
+            "error",
+            time.perf_counter() - t0,
+            {},
+            f"{type(err).__name__}: {err}\n{traceback.format_exc()}",
+        )
     finally:
         if use_alarm:
             signal.setitimer(signal.ITIMER_REAL, 0)
@@ -137,8 +148,12 @@ def _plan_all(solver, insts: list[Instance], td: TensorDict, workers: int, progr
         return plans
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=N, desc=f"evaluate {getattr(solver, 'name', type(solver).__name__)}",
-               disable=not progress, file=sys.stderr)
+    bar = tqdm(
+        total=N,
+        desc=f"evaluate {getattr(solver, 'name', type(solver).__name__)}",
+        disable=not progress,
+        file=sys.stderr,
+    )
     plans: list[Plan | None] = [None] * N
     if workers <= 1 or N <= 1 or not getattr(solver, "parallel", True):
         for n, inst in enumerate(insts):
@@ -185,8 +200,12 @@ def run_solver(
             try:
                 m = validate_solution(inst, plan.paths)
             except InvalidSolutionError as err:
-                log.error("instance %d: %s returned an invalid plan: %s",
-                          n, getattr(solver, "name", "solver"), err)
+                log.error(
+                    "instance %d: %s returned an invalid plan: %s",
+                    n,
+                    getattr(solver, "name", "solver"),
+                    err,
+                )
                 status = "invalid"
             else:
                 T = int(m["makespan"])
@@ -225,9 +244,10 @@ def evaluate_to_dir(
     mean = summary.get("makespan")
     log.info(
         "%s: success %.3f over %d instances; makespan %s, F_avg %s (means over successes)",
-        summary["solver"], summary["success_rate"], summary["num_instances"],
+        summary["solver"],
+        summary["success_rate"],
+        summary["num_instances"],
         "n/a" if mean is None else f"{mean:.2f}",
         "n/a" if summary.get("F_avg") is None else f"{summary['F_avg']:.2f}",
     )
     return res
-

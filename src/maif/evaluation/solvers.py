@@ -62,22 +62,29 @@ class SolverSpec:
         try:
             return getattr(importlib.import_module(module), attr)
         except (ImportError, AttributeError) as err:
-            raise ValueError(f"solver {self.name!r}: cannot import {self.factory!r}: {err}") from err
+            raise ValueError(
+                f"solver {self.name!r}: cannot import {self.factory!r}: {err}"
+            ) from err
 
 
 #: Solvers known without importing anything: name -> spec.
 BUILTIN_SOLVERS: dict[str, SolverSpec] = {
     "spp": SolverSpec(
-        "spp", "maif.planners.spp:SPP", ("lam", "priority", "max_t", "time_limit_s"),
+        "spp",
+        "maif.planners.spp:SPP",
+        ("lam", "priority", "max_t", "time_limit_s"),
         "scalarized prioritized planning (lam in [0, 1])",
     ),
     "swarm": SolverSpec(
-        "swarm", "maif.planners.swarm:SWARM",
+        "swarm",
+        "maif.planners.swarm:SWARM",
         ("w", "time_limit_s", "cbs_time_limit_s", "cbs_max_nodes"),
         "SWARM-MAPF (allowance w >= 1)",
     ),
     "jsa": SolverSpec(
-        "jsa", "maif.planners.jsa:JSA", ("epsilon", "time_limit_s", "max_agents"),
+        "jsa",
+        "maif.planners.jsa:JSA",
+        ("epsilon", "time_limit_s", "max_agents"),
         "joint-state A* with focal search (epsilon >= 1; few agents)",
     ),
 }

@@ -157,8 +157,10 @@ class DeviationTable:
         r, c = divmod(v, self.W)
         m, k = self.m, self.k
         out = 0
-        for x, lo, hi, slo, shi in ((r - self.g0, row[0], row[1], row[4], row[5]),
-                                    (c - self.g1, row[2], row[3], row[6], row[7])):
+        for x, lo, hi, slo, shi in (
+            (r - self.g0, row[0], row[1], row[4], row[5]),
+            (c - self.g1, row[2], row[3], row[6], row[7]),
+        ):
             d = lo if x < lo else (hi if x > hi else x)
             out += m * d - slo + shi - (k - m) * d + abs(x - d)
         return int(out)

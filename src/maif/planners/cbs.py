@@ -155,7 +155,9 @@ def focal_path(
         diffs = np.stack([arr // W, arr % W], -1) - goals_rc[gidx][:, None]  # [k, T, 2]
         dev = DeviationTable(diffs.transpose(1, 0, 2), tuple(goals_rc[agent].tolist()), W)
     else:
-        dev = DeviationTable(np.zeros((1, 0, 2), dtype=np.int64), tuple(goals_rc[agent].tolist()), W)
+        dev = DeviationTable(
+            np.zeros((1, 0, 2), dtype=np.int64), tuple(goals_rc[agent].tolist()), W
+        )
     goal_after = 0
     last_c = 0
     for k in vcons:
@@ -269,8 +271,9 @@ def cbs_m(
     goals_rc = np.array([divmod(g, W) for g in goals], dtype=np.int64).reshape(M, 2)
     paths: list[list[int] | None] = [None] * M
     for i in range(M):
-        p = focal_path(graph, i, starts[i], goals[i], hs[i], paths, goals_rc, set(), set(),
-                       0, deadline)
+        p = focal_path(
+            graph, i, starts[i], goals[i], hs[i], paths, goals_rc, set(), set(), 0, deadline
+        )
         if p is None:
             return None
         paths[i] = p
@@ -304,8 +307,9 @@ def cbs_m(
         for a, (kind, key) in branches:
             vc, ec = cons[a]
             vc, ec = (vc | {key}, ec) if kind == "v" else (vc, ec | {key})
-            new = focal_path(graph, a, starts[a], goals[a], hs[a], paths, goals_rc, vc, ec,
-                             c, deadline)
+            new = focal_path(
+                graph, a, starts[a], goals[a], hs[a], paths, goals_rc, vc, ec, c, deadline
+            )
             if new is None:
                 continue
             ps = list(paths)
@@ -314,6 +318,7 @@ def cbs_m(
             cs[a] = (vc, ec)
             f2, pr = find_conflicts(ps)
             gen += 1
-            heapq.heappush(heap, (cost(ps), len(pr), _deviation_sum(ps, goals_rc, W), gen, ps,
-                                  cs, f2))
+            heapq.heappush(
+                heap, (cost(ps), len(pr), _deviation_sum(ps, goals_rc, W), gen, ps, cs, f2)
+            )
     return None

@@ -298,7 +298,9 @@ def plan_with_switch(
         first = np.concatenate([first, pad], axis=1)
     first = first[:, : s + 1]
     log.debug("replanning at the switch step %d", s)
-    second = plan_static(instance.static(starts=first[:, -1], goals=instance.goals_switch), deadline)
+    second = plan_static(
+        instance.static(starts=first[:, -1], goals=instance.goals_switch), deadline
+    )
     if second is None:
         return None
     return np.concatenate([first, second[:, 1:]], axis=1)

@@ -154,4 +154,3 @@ class JSA:
         return run_planner(
             lambda inst, dl: self.plan_static(inst, dl, stats), instance, self.time_limit_s, stats
         )
-

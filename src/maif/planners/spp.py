@@ -49,9 +49,7 @@ __all__ = ["SPP", "priority_order"]
 log = logging.getLogger(__name__)
 
 
-def priority_order(
-    instance: Instance, priority: str | Sequence[int] = "distance"
-) -> list[int]:
+def priority_order(instance: Instance, priority: str | Sequence[int] = "distance") -> list[int]:
     """The planning order: ``"distance"`` (longest first, ties by index), ``"index"`` or a
     permutation of ``range(M)``."""
     M = instance.num_agents
@@ -59,7 +57,9 @@ def priority_order(
         if priority == "index":
             return list(range(M))
         if priority != "distance":
-            raise ValueError(f"priority must be 'distance', 'index' or a permutation, got {priority!r}")
+            raise ValueError(
+                f"priority must be 'distance', 'index' or a permutation, got {priority!r}"
+            )
         g = instance.graph
         g.prefetch(instance.goal_cells)
         d = [g.dist(instance.goal_cells[i])[instance.start_cells[i]] for i in range(M)]

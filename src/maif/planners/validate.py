@@ -61,7 +61,9 @@ def check_paths(instance: Instance, paths: np.ndarray) -> int:
     blocked = instance.grid[r, c]
     if blocked.any():
         i, t = (int(x[0]) for x in np.nonzero(blocked))
-        raise InvalidSolutionError(f"agent {i} is on the obstacle {tuple(paths[i, t].tolist())} at t={t}")
+        raise InvalidSolutionError(
+            f"agent {i} is on the obstacle {tuple(paths[i, t].tolist())} at t={t}"
+        )
     step = np.abs(np.diff(paths, axis=1)).sum(-1)  # [M, T]
     if (step > 1).any():
         i, t = (int(x[0]) for x in np.nonzero(step > 1))
@@ -76,7 +78,9 @@ def check_paths(instance: Instance, paths: np.ndarray) -> int:
         _, t = (int(x[0]) for x in np.nonzero(dup))
         cell = int(srt[1:][dup[:, t], t][0])
         agents = np.nonzero(flat[:, t] == cell)[0].tolist()
-        raise InvalidSolutionError(f"vertex collision of agents {agents} at {divmod(cell, W)}, t={t}")
+        raise InvalidSolutionError(
+            f"vertex collision of agents {agents} at {divmod(cell, W)}, t={t}"
+        )
     if paths.shape[1] > 1 and M > 1:
         a, b = flat[:, :-1], flat[:, 1:]  # [M, T]
         # swap: a_i = b_j and b_i = a_j with i != j (moving agents)
