@@ -1,0 +1,207 @@
+"""Builders: one function per trainer piece, from its config dataclass.
+
+Each returns a plain torchrl / maif object, so a caller can build any piece by hand and pass
+it to :class:`~maif.trainers.MFCEQTrainer` instead.
+
+Example:
+    >>> from maif.trainers.config import TrainConfig
+    >>> from maif.trainers.builders import make_loss, make_value_network
+    >>> cfg = TrainConfig()
+    >>> loss = make_loss(make_value_network(cfg.model, cfg.env.fov), cfg.loss)
+    >>> loss.gamma
+    0.95
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from pathlib import Path
+
+import torch
+from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.data import (
+    LazyMemmapStorage,
+    LazyTensorStorage,
+    PrioritizedSampler,
+    TensorDictReplayBuffer,
+)
+from torchrl.envs import EnvBase, TransformedEnv
+from torchrl.objectives import SoftUpdate
+
+from maif.envs import InstanceGenerator, MAiFEnv, PreferenceTransform
+from maif.modules import (
+    MFQNetwork,
+    MFQStateEncoder,
+    ObservationEncoder,
+    PreferenceConditionedHead,
+    RelativePositionEncoder,
+    make_mfq_policy,
+    make_mfq_value_network,
+)
+from maif.objectives import EnvelopeMeanFieldLoss, HomotopySchedule
+from maif.trainers.config import (
+    BufferConfig,
+    CollectorConfig,
+    EnvConfig,
+    ExplorationConfig,
+    LossConfig,
+    ModelConfig,
+    OptimConfig,
+)
+
+__all__ = [
+    "make_collector",
+    "make_env",
+    "make_homotopy",
+    "make_loss",
+    "make_optimizer",
+    "make_policy",
+    "make_replay_buffer",
+    "make_target_updater",
+    "make_value_network",
+]
+
+logger = logging.getLogger(__name__)
+
+
+def make_env(
+    env: EnvConfig,
+    map_size: int,
+    num_agents: int,
+    seed: int,
+    preference: float | None = None,
+    device: str = "cpu",
+) -> EnvBase:
+    """A sampled-mode ``MAiFEnv`` with a ``PreferenceTransform`` (module level: picklable).
+
+    Args:
+        env: the environment config.
+        map_size, num_agents: the curriculum level.
+        seed: seeds the instance generator and the preference sampler.
+        preference: a fixed ``lam`` (default: ``env.preference``; ``None`` samples it).
+        device: env device.
+    """
+    lam = env.preference if preference is None else preference
+    gen = InstanceGenerator(
+        map_size=map_size,
+        formation_size=env.formation_size,
+        num_agents=num_agents,
+        density=env.density,
+        seed=seed,
+    )
+    base = MAiFEnv(
+        generator=gen,
+        batch_size=[env.num_envs],
+        fov=env.fov,
+        max_steps=env.max_steps,
+        device=device,
+    )
+    return TransformedEnv(base, PreferenceTransform(lam=lam, seed=seed + 1))
+
+
+def make_value_network(model: ModelConfig, fov: int = 9):
+    """``MFQNetwork`` wrapped by :func:`maif.modules.make_mfq_value_network`."""
+    obs = ObservationEncoder(
+        fov=fov, channels=tuple(model.obs_channels), out_features=model.obs_features
+    )
+    rel = RelativePositionEncoder(
+        model.rel_radius, channels=tuple(model.rel_channels), out_features=model.rel_features
+    )
+    encoder = MFQStateEncoder(obs, rel, out_features=model.state_features)
+    head = PreferenceConditionedHead(model.state_features, hidden=model.hidden)
+    return make_mfq_value_network(MFQNetwork(encoder, head))
+
+
+def make_policy(value_network, exploration: ExplorationConfig):
+    """The behaviour policy (value net -> scalarisation -> greedy -> exploration)."""
+    return make_mfq_policy(
+        value_network,
+        exploration=exploration.kind,
+        beta_init=exploration.beta_init,
+        beta_end=exploration.beta_end,
+        eps_init=exploration.eps_init,
+        eps_end=exploration.eps_end,
+        annealing_num_steps=exploration.annealing_frames,
+    )
+
+
+def make_loss(value_network, loss: LossConfig) -> EnvelopeMeanFieldLoss:
+    """``EnvelopeMeanFieldLoss`` with its TD(0) value estimator carrying ``gamma``."""
+    out = EnvelopeMeanFieldLoss(
+        value_network, num_preferences=loss.num_preferences, double_q=loss.double_q
+    )
+    out.make_value_estimator(gamma=loss.gamma)
+    return out
+
+
+def make_homotopy(loss_module: EnvelopeMeanFieldLoss, loss: LossConfig) -> HomotopySchedule:
+    """The ``zeta: 0 -> 1`` schedule, stepped once per update."""
+    return HomotopySchedule(loss_module, loss.homotopy_updates, kind=loss.homotopy_kind)
+
+
+def make_target_updater(loss_module: EnvelopeMeanFieldLoss, loss: LossConfig) -> SoftUpdate:
+    """Polyak averaging of the target parameters (paper Algorithm 1)."""
+    return SoftUpdate(loss_module, tau=loss.target_tau)
+
+
+def make_optimizer(loss_module: EnvelopeMeanFieldLoss, optim: OptimConfig):
+    """Adam over the online parameters only."""
+    params = list(loss_module.value_network_params.values(True, True))
+    return torch.optim.Adam(params, lr=optim.lr, weight_decay=optim.weight_decay)
+
+
+def make_replay_buffer(buffer: BufferConfig, scratch_dir: str | Path | None = None):
+    """``TensorDictReplayBuffer`` on a lazy tensor or memmap storage."""
+    if buffer.storage == "tensor":
+        storage = LazyTensorStorage(buffer.size)
+    elif buffer.storage == "memmap":
+        storage = LazyMemmapStorage(buffer.size, scratch_dir=scratch_dir)
+    else:
+        raise ValueError(f"buffer.storage must be 'tensor' or 'memmap', got {buffer.storage!r}")
+    sampler = PrioritizedSampler(buffer.size, alpha=0.6, beta=0.4) if buffer.prioritized else None
+    return TensorDictReplayBuffer(
+        storage=storage,
+        sampler=sampler,
+        batch_size=buffer.batch_size,
+        priority_key="td_error",
+    )
+
+
+def make_collector(
+    env: EnvConfig,
+    collector: CollectorConfig,
+    policy,
+    map_size: int,
+    num_agents: int,
+    seed: int,
+    total_frames: int,
+):
+    """A torchrl collector over ``num_collectors`` workers (``backend`` local or ray)."""
+    fns = [
+        functools.partial(make_env, env, map_size, num_agents, seed + 1000 * i)
+        for i in range(collector.num_collectors)
+    ]
+    # frames_per_batch counts env-steps of the batched env: round to whole batched steps
+    fpb = max(env.num_envs, collector.frames_per_batch // env.num_envs * env.num_envs)
+    common = dict(frames_per_batch=fpb, total_frames=total_frames)
+    # the policy needs no env transform beyond the ones make_env adds
+    local = dict(auto_register_policy_transforms=False)
+    if collector.backend == "ray":
+        from torchrl.collectors.distributed import RayCollector
+
+        ray_init = {"address": collector.ray_address} if collector.ray_address else {}
+        return RayCollector(
+            fns,
+            policy,
+            sync=True,
+            ray_init_config=ray_init,
+            remote_configs={"num_cpus": 1},
+            collector_kwargs=local,
+            **common,
+        )
+    if collector.backend != "local":
+        raise ValueError(f"collector.backend must be 'local' or 'ray', got {collector.backend!r}")
+    if collector.num_collectors == 1:
+        return Collector(fns[0](), policy, **common, **local)
+    return MultiSyncCollector(fns, policy, cat_results="stack", **common, **local)

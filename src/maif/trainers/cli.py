@@ -1,0 +1,118 @@
+"""``maif train experiment=NAME out_dir=DIR [resume=PATH] [key=value ...]``.
+
+Overrides are hydra's ``key=value`` over the presets in ``configs/``; ``logger=wandb`` is short
+for ``logger.backend=wandb``. With ``resume=PATH`` (a checkpoint or a run directory) the run
+continues with the checkpoint's own config; overrides given beside it (``collector.total_frames``,
+``max_iterations``, ...) apply on top.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from maif.trainers.config import TrainConfig, register_configs
+
+__all__ = ["CONFIG_DIR", "load_config", "train_main"]
+
+log = logging.getLogger(__name__)
+
+#: ``configs/`` of the source tree (``MAIF_CONFIG_DIR`` overrides it).
+CONFIG_DIR = Path(__file__).resolve().parents[3] / "configs"
+
+
+def _config_dir() -> Path:
+    path = Path(os.environ.get("MAIF_CONFIG_DIR", CONFIG_DIR))
+    if not (path / "train.yaml").is_file():
+        raise ValueError(
+            f"no configs/train.yaml under {str(path)!r}: install maif from its source tree "
+            "(pip install -e .) or point MAIF_CONFIG_DIR at a configs directory"
+        )
+    return path
+
+
+def _normalise(overrides: list[str]) -> list[str]:
+    out = []
+    for item in overrides:
+        if "=" not in item:
+            raise ValueError(f"overrides are key=value, got {item!r}")
+        key, value = item.split("=", 1)
+        out.append(f"logger.backend={value}" if key == "logger" else item)
+    return out
+
+
+def _to_object(node) -> TrainConfig:
+    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), node))
+
+
+def load_config(overrides: list[str] | None = None) -> TrainConfig:
+    """Compose ``configs/train.yaml`` with ``experiment=NAME`` and ``key=value`` overrides.
+
+    Example:
+        >>> load_config(["experiment=smoke", "optim.lr=0.01"]).optim.lr
+        0.01
+    """
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    overrides = _normalise(list(overrides or []))
+    register_configs()
+    try:
+        with initialize_config_dir(config_dir=str(_config_dir()), version_base=None):
+            node = compose(config_name="train", overrides=overrides)
+        return _to_object(node)
+    except (HydraException, OmegaConfBaseException) as err:
+        raise ValueError(f"bad train config: {err}") from err
+
+
+def _resume_config(overrides: list[str]) -> TrainConfig:
+    from omegaconf.errors import OmegaConfBaseException
+
+    from maif.trainers.checkpoint import read_checkpoint, resolve_checkpoint
+
+    items = dict(o.split("=", 1) for o in _normalise(overrides))
+    path = resolve_checkpoint(items.pop("resume"))
+    saved = read_checkpoint(path)["config"]
+    if "experiment" in items and items.pop("experiment") != saved["experiment"]:
+        raise ValueError(
+            f"checkpoint {str(path)!r} was trained with experiment={saved['experiment']}; "
+            "drop experiment= to resume it"
+        )
+    try:
+        node = OmegaConf.merge(
+            OmegaConf.structured(TrainConfig),
+            saved,
+            OmegaConf.from_dotlist([f"{k}={v}" for k, v in items.items()]),
+        )
+        cfg = _to_object(node)
+    except OmegaConfBaseException as err:
+        raise ValueError(f"bad override for a resumed run: {err}") from err
+    cfg.resume = str(path)
+    return cfg
+
+
+def train_main(argv: list[str]) -> int:
+    """Entry point of ``maif train``."""
+    if any(a in ("-h", "--help") for a in argv):
+        print(__doc__)  # noqa: T201 - command-line help
+        return 0
+    from maif.trainers.trainer import MFCEQTrainer
+
+    resuming = any(a.startswith("resume=") and a != "resume=null" for a in argv)
+    cfg = _resume_config(argv) if resuming else load_config(argv)
+    trainer = MFCEQTrainer(cfg)
+    if cfg.resume:
+        trainer.load(cfg.resume)
+    trainer.train()
+    log.info(
+        "done: %d frames, %d updates, level %d, checkpoint %s",
+        trainer.frames,
+        trainer.updates,
+        trainer.curriculum.level,
+        trainer.checkpoint_path,
+    )
+    return 0

@@ -1,0 +1,192 @@
+"""Config schemas of ``maif train`` (BenchMARL's split: a dataclass per piece + its builder).
+
+The dataclasses hold the defaults, one comment per field; the YAML presets under ``configs/``
+(``experiment=smoke|default|paper``) only override them. They are registered with hydra's
+``ConfigStore`` so overrides are type-checked.
+
+Example:
+    >>> from maif.trainers.config import TrainConfig
+    >>> cfg = TrainConfig()
+    >>> cfg.curriculum.levels[0].map_size, cfg.loss.gamma
+    (30, 0.95)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+__all__ = [
+    "BufferConfig",
+    "CollectorConfig",
+    "CurriculumConfig",
+    "EnvConfig",
+    "EvalConfig",
+    "ExplorationConfig",
+    "LevelConfig",
+    "LoggerConfig",
+    "LossConfig",
+    "ModelConfig",
+    "OptimConfig",
+    "TrainConfig",
+    "register_configs",
+]
+
+
+@dataclass
+class LevelConfig:
+    """One curriculum level: the instances the collectors sample."""
+
+    map_size: int = 30  # L of the L x L training maps
+    num_agents: int = 5  # M agents per instance
+
+
+@dataclass
+class EnvConfig:
+    """The training environment (``MAiFEnv`` in sampled mode, per collector worker)."""
+
+    formation_size: int = 9  # f: agents start in the top-left f x f square
+    density: float = 0.1  # obstacle density outside the corner squares
+    fov: int = 9  # field of view L (odd)
+    max_steps: int = 256  # truncation horizon
+    num_envs: int = 16  # B: envs batched in one MAiFEnv per collector worker
+    preference: float | None = None  # fixed lam for training; None samples lam ~ U[0, 1)
+
+
+@dataclass
+class CurriculumConfig:
+    """Grow the map or the team once the recent success rate is high enough (paper §V-B)."""
+
+    levels: list[LevelConfig] = field(
+        default_factory=lambda: [
+            LevelConfig(30, 5),
+            LevelConfig(32, 5),
+            LevelConfig(32, 10),
+            LevelConfig(40, 10),
+            LevelConfig(48, 16),
+        ]
+    )
+    threshold: float = 0.9  # promote when success over the last `window` episodes exceeds it
+    window: int = 100  # K: episodes in the success-rate window
+
+
+@dataclass
+class ModelConfig:
+    """The preference-conditioned mean-field Q-network (``maif.modules.MFQNetwork``)."""
+
+    obs_channels: list[int] = field(default_factory=lambda: [16, 32])  # FOV conv widths
+    obs_features: int = 128  # FOV encoding size
+    rel_radius: int = 5  # half-width of the raster of the other agents' relative positions
+    rel_channels: list[int] = field(default_factory=lambda: [16, 32])  # raster conv widths
+    rel_features: int = 64  # relative-position encoding size
+    state_features: int = 128  # state embedding size
+    hidden: int = 128  # width of the preference-conditioned head
+
+
+@dataclass
+class LossConfig:
+    """``EnvelopeMeanFieldLoss`` and its schedules."""
+
+    gamma: float = 0.95  # discount
+    num_preferences: int = 8  # N_omega preferences per transition for the envelope
+    double_q: bool = True  # choose with the online net, evaluate with the target
+    homotopy_updates: int = 20_000  # updates for zeta to go 0 -> 1
+    homotopy_kind: str = "linear"  # linear | exponential | cosine
+    target_tau: float = 0.005  # SoftUpdate: target <- tau * online + (1 - tau) * target
+
+
+@dataclass
+class ExplorationConfig:
+    """Behaviour policy of the collectors."""
+
+    kind: str = "boltzmann"  # boltzmann | epsilon | greedy
+    beta_init: float = 1.0  # Boltzmann inverse temperature at the start
+    beta_end: float = 10.0  # ... after annealing
+    eps_init: float = 0.3  # epsilon-greedy start
+    eps_end: float = 0.02  # epsilon-greedy end
+    annealing_frames: int = 200_000  # frames over which beta / epsilon anneal
+
+
+@dataclass
+class CollectorConfig:
+    """Data collection (torchrl collectors)."""
+
+    frames_per_batch: int = 512  # env-steps (of B*M agent-steps / B) per collected batch
+    total_frames: int = 2_000_000  # stop after this many frames
+    num_collectors: int = 1  # worker processes (1 = in-process Collector)
+    backend: str = "local"  # local | ray (for several machines)
+    ray_address: str | None = None  # ray.init(address=...) for backend=ray; None starts one
+    init_random_frames: int = 2_048  # frames before the first update
+
+
+@dataclass
+class BufferConfig:
+    """Replay buffer (``TensorDictReplayBuffer``)."""
+
+    size: int = 50_000  # transitions kept (one transition = one env step of all M agents)
+    storage: str = "tensor"  # tensor (LazyTensorStorage) | memmap (LazyMemmapStorage)
+    batch_size: int = 64  # transitions per update (paper: 192)
+    prioritized: bool = False  # PrioritizedSampler on the loss's td_error
+    checkpoint: bool = False  # save the buffer with each checkpoint
+    prefill_from: str | None = None  # a dataset directory to pre-fill the buffer from
+    write_dataset: str | None = None  # write every collected batch to this memmap dataset
+
+
+@dataclass
+class OptimConfig:
+    """Optimizer and update rate."""
+
+    lr: float = 3e-4  # Adam learning rate
+    weight_decay: float = 0.0  # Adam weight decay
+    grad_clip: float = 10.0  # max grad norm (0 = off)
+    updates_per_batch: int = 8  # gradient steps per collected batch
+
+
+@dataclass
+class EvalConfig:
+    """Periodic greedy evaluation."""
+
+    every: int = 20  # evaluate every N iterations (0 = never)
+    num_episodes: int = 16  # instances per evaluation (sampled at the current level)
+    preference: float = 0.5  # lam of the evaluation preference
+    gif_every: int = 0  # write an evaluation GIF every N evaluations (0 = never)
+
+
+@dataclass
+class LoggerConfig:
+    """Logging through ``torchrl.record.loggers``."""
+
+    backend: str = "csv"  # csv | wandb | none
+    project: str = "maif"  # W&B project
+    wandb_mode: str = "offline"  # offline unless the user configured an account
+    log_every: int = 1  # log train metrics every N iterations
+
+
+@dataclass
+class TrainConfig:
+    """Everything ``maif train`` needs; ``experiment=NAME`` presets override the defaults."""
+
+    experiment: str = "default"  # preset name (informational)
+    out_dir: str = "runs/default"  # checkpoints, logs and datasets go here
+    resume: str | None = None  # a checkpoint file or run directory to resume from
+    seed: int = 0  # seeds torch, the instance generators and the preferences
+    device: str = "cpu"  # learner device
+    checkpoint_every: int = 10  # iterations between checkpoints (0 = only at the end)
+    max_iterations: int | None = None  # stop after N iterations (None = total_frames)
+    progress: bool = True  # show a progress bar
+    env: EnvConfig = field(default_factory=EnvConfig)
+    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
+    buffer: BufferConfig = field(default_factory=BufferConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+
+
+def register_configs() -> None:
+    """Register :class:`TrainConfig` as ``train_schema`` in hydra's ``ConfigStore``."""
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.instance().store(name="train_schema", node=TrainConfig)

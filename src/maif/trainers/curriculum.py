@@ -1,0 +1,106 @@
+"""Curriculum: grow the map or the team once the recent success rate is high (paper §V-B).
+
+Example:
+    >>> import torch
+    >>> from maif.trainers.curriculum import Curriculum
+    >>> cur = Curriculum([(30, 5), (32, 10)], threshold=0.9, window=4)
+    >>> done = torch.ones(4, 1, dtype=torch.bool)
+    >>> cur.record(terminated=done, done=done)
+    True
+    >>> cur.level, cur.current
+    (1, (32, 10))
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import deque
+from collections.abc import Sequence
+
+import torch
+
+__all__ = ["Curriculum"]
+
+logger = logging.getLogger(__name__)
+
+
+class Curriculum:
+    """Levels of ``(map_size, num_agents)`` with promotion on the success rate.
+
+    An episode succeeds when it ends terminated (every agent on its goal) rather than
+    truncated. After each promotion the window restarts, so a level is judged on its own
+    episodes only. The last level is kept for good.
+
+    Args:
+        levels: ``(map_size, num_agents)`` pairs (or objects with those attributes), easiest
+            first.
+        threshold: promote when the success rate over the last ``window`` episodes exceeds it.
+        window: ``K``, episodes in the window (the window must be full to promote).
+    """
+
+    def __init__(
+        self, levels: Sequence, threshold: float = 0.9, window: int = 100, level: int = 0
+    ) -> None:
+        self.levels = [self._pair(lv) for lv in levels]
+        if not self.levels:
+            raise ValueError("the curriculum needs at least one level")
+        if not 0.0 <= threshold <= 1.0:
+            raise ValueError(f"curriculum threshold must lie in [0, 1], got {threshold}")
+        if window < 1:
+            raise ValueError(f"curriculum window must be >= 1, got {window}")
+        self.threshold = float(threshold)
+        self.window = int(window)
+        self.level = int(level)
+        self._outcomes: deque[bool] = deque(maxlen=self.window)
+        self.episodes = 0
+
+    @staticmethod
+    def _pair(level) -> tuple[int, int]:
+        if isinstance(level, (tuple, list)):
+            return int(level[0]), int(level[1])
+        return int(level.map_size), int(level.num_agents)
+
+    @property
+    def current(self) -> tuple[int, int]:
+        """``(map_size, num_agents)`` of the current level."""
+        return self.levels[self.level]
+
+    @property
+    def success_rate(self) -> float:
+        """Success rate over the episodes in the window (``nan`` if none)."""
+        return sum(self._outcomes) / len(self._outcomes) if self._outcomes else float("nan")
+
+    def record(self, terminated: torch.Tensor, done: torch.Tensor) -> bool:
+        """Record finished episodes; returns ``True`` when this promoted to the next level.
+
+        Args:
+            terminated: ``[...]`` bool ``("next", "terminated")`` flags of collected steps.
+            done: ``[...]`` bool ``("next", "done")`` flags of the same steps.
+        """
+        ended = done.reshape(-1)
+        outcomes = terminated.reshape(-1)[ended].tolist()
+        self._outcomes.extend(outcomes)
+        self.episodes += len(outcomes)
+        if (
+            self.level + 1 < len(self.levels)
+            and len(self._outcomes) == self.window
+            and self.success_rate > self.threshold
+        ):
+            self.level += 1
+            self._outcomes.clear()
+            logger.info("curriculum: promoted to level %d %s", self.level, self.current)
+            return True
+        return False
+
+    def state_dict(self) -> dict:
+        return {"level": self.level, "outcomes": list(self._outcomes), "episodes": self.episodes}
+
+    def load_state_dict(self, state: dict) -> None:
+        if not 0 <= state["level"] < len(self.levels):
+            raise ValueError(
+                f"checkpointed curriculum level {state['level']} does not exist in a curriculum "
+                f"of {len(self.levels)} levels"
+            )
+        self.level = int(state["level"])
+        self._outcomes = deque(state["outcomes"], maxlen=self.window)
+        self.episodes = int(state["episodes"])

@@ -1,0 +1,217 @@
+"""The learned MFC-EQ solver: a greedy, batched rollout of the policy over an instance set.
+
+``maif evaluate solver=mfceq solver.checkpoint=PATH solver.preference=0.5`` goes through
+:class:`MFCEQSolver`, which plans a whole instance set at once (``solve_set``): all instances
+are stepped together in one ``MAiFEnv`` batch, so the runtime reported per instance is the
+batch wall time divided by the batch size.
+
+Example:
+    >>> from maif.envs import InstanceGenerator
+    >>> from maif.trainers.builders import make_value_network
+    >>> from maif.trainers.config import ModelConfig
+    >>> from maif.trainers.solver import greedy_rollout
+    >>> insts = InstanceGenerator(12, 3, 3, seed=0).sample(2)
+    >>> out = greedy_rollout(make_value_network(ModelConfig()), insts, max_steps=4)
+    >>> out["paths"].shape
+    torch.Size([2, 3, 5, 2])
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
+from torchrl.envs.utils import step_mdp
+
+from maif.envs import MAiFEnv, PreferenceTransform
+from maif.modules import make_mfq_policy
+
+__all__ = ["MFCEQSolver", "greedy_rollout", "load_policy_network"]
+
+logger = logging.getLogger(__name__)
+
+#: The model shipped inside the package (issue 6); used when no checkpoint is given.
+PACKAGED_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "mfceq.pt"
+
+
+@torch.no_grad()
+def greedy_rollout(
+    value_network,
+    instances: TensorDictBase,
+    lam: float = 0.5,
+    max_steps: int = 256,
+    fov: int = 9,
+    batch_size: int = 256,
+    device: str | torch.device = "cpu",
+) -> dict[str, torch.Tensor]:
+    """Roll the greedy policy ``argmax_a omega^T Q`` out on every instance of a set.
+
+    Args:
+        value_network: writes ``("agents", "action_value")`` (e.g. from
+            :func:`maif.trainers.builders.make_value_network` or a checkpoint).
+        instances: an instance set ``[N]`` (DESIGN §2); the dynamic switch is honoured.
+        lam: the preference ``omega = (lam, 1 - lam)``.
+        max_steps: step limit (failure past it).
+        fov: the field of view the network was trained with.
+        batch_size: instances stepped together.
+        device: where to run.
+
+    Returns:
+        ``{"paths" [N, M, T+1, 2], "success" [N], "makespan" [N] (-1 on failure),
+        "runtime_s" [N]}``; an episode's path repeats its last cell after it ended.
+    """
+    policy = make_mfq_policy(value_network, exploration="greedy").to(device)
+    N = instances.shape[0]
+    chunks = []
+    for lo in range(0, N, batch_size):
+        chunk = instances[lo : lo + batch_size]
+        env = TransformedEnv(
+            MAiFEnv(
+                instances=chunk,
+                batch_size=[chunk.shape[0]],
+                fov=fov,
+                max_steps=max_steps,
+                device=device,
+            ),
+            PreferenceTransform(lam=lam),
+        )
+        chunks.append(_rollout(env, policy, max_steps))
+    T = max(c["paths"].shape[2] for c in chunks)
+    paths = torch.cat(
+        [
+            torch.cat(
+                [c["paths"], c["paths"][:, :, -1:].expand(-1, -1, T - c["paths"].shape[2], -1)], 2
+            )
+            for c in chunks
+        ]
+    )
+    return {
+        "paths": paths,
+        "success": torch.cat([c["success"] for c in chunks]),
+        "makespan": torch.cat([c["makespan"] for c in chunks]),
+        "runtime_s": torch.cat([c["runtime_s"] for c in chunks]),
+    }
+
+
+def _rollout(env, policy, max_steps: int) -> dict[str, torch.Tensor]:
+    start = time.perf_counter()
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = env.reset()
+        n = td.shape[0]
+        positions = [td["agents", "position"].cpu()]
+        finished = torch.zeros(n, dtype=torch.bool)
+        makespan = torch.full((n,), -1, dtype=torch.int64)
+        for t in range(1, max_steps + 1):
+            td = env.step(policy(td))
+            nxt = td["next"]
+            pos = nxt["agents", "position"].cpu()
+            positions.append(torch.where(finished[:, None, None], positions[-1], pos))
+            done = nxt["done"].reshape(-1).cpu() & ~finished
+            term = nxt["terminated"].reshape(-1).cpu() & done
+            makespan[term] = t
+            finished |= done
+            if bool(finished.all()):
+                break
+            td = step_mdp(td)
+    wall = time.perf_counter() - start
+    return {
+        "paths": torch.stack(positions, dim=2),
+        "success": makespan >= 0,
+        "makespan": makespan,
+        "runtime_s": torch.full((n,), wall / n, dtype=torch.float64),
+    }
+
+
+def load_policy_network(checkpoint: str | Path, device: str = "cpu"):
+    """The value network of a ``maif train`` checkpoint, and its field of view.
+
+    Raises:
+        ValueError: the file is missing, unreadable, or not a maif checkpoint.
+    """
+    from maif.trainers.builders import make_value_network
+    from maif.trainers.checkpoint import read_checkpoint
+    from maif.trainers.config import ModelConfig
+
+    state = read_checkpoint(checkpoint)
+    model = ModelConfig(**state["config"]["model"])
+    fov = int(state["config"]["env"]["fov"])
+    net = make_value_network(model, fov)
+    try:
+        net.load_state_dict(state["policy_network"])
+    except RuntimeError as err:
+        raise ValueError(f"checkpoint {str(checkpoint)!r} does not match its model: {err}") from err
+    return net.to(device).eval(), fov
+
+
+class MFCEQSolver:
+    """``solver=mfceq``: the greedy MFC-EQ policy of a checkpoint at a fixed preference.
+
+    Args:
+        checkpoint: a ``maif train`` checkpoint (default: the model shipped with maif).
+        preference: ``lam`` of ``omega = (lam, 1 - lam)``, in ``[0, 1]``.
+        max_steps: step limit per episode (256).
+        batch_size: instances stepped together.
+        device: where to run.
+        time_limit_s: accepted for symmetry with the planners; the rollout is bounded by
+            ``max_steps`` instead.
+    """
+
+    parallel = False
+
+    def __init__(
+        self,
+        checkpoint: str | None = None,
+        preference: float = 0.5,
+        max_steps: int = 256,
+        batch_size: int = 256,
+        device: str = "cpu",
+        time_limit_s: float | None = None,
+    ) -> None:
+        preference = float(preference)
+        if not 0.0 <= preference <= 1.0:
+            raise ValueError(f"solver.preference must lie in [0, 1], got {preference}")
+        if checkpoint is None:
+            if not PACKAGED_CHECKPOINT.exists():
+                raise ValueError(
+                    "no solver.checkpoint given and no model is shipped with this install "
+                    f"({PACKAGED_CHECKPOINT} is missing)"
+                )
+            checkpoint = PACKAGED_CHECKPOINT
+        self.checkpoint = str(checkpoint)
+        self.preference = preference
+        self.max_steps = int(max_steps)
+        self.batch_size = int(batch_size)
+        self.device = device
+        self.network, self.fov = load_policy_network(self.checkpoint, device)
+
+    def solve_set(self, instances: TensorDictBase) -> list:
+        from maif.planners.common import Plan
+
+        out = greedy_rollout(
+            self.network,
+            instances,
+            lam=self.preference,
+            max_steps=self.max_steps,
+            fov=self.fov,
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+        plans = []
+        for i in range(instances.shape[0]):
+            ok = bool(out["success"][i])
+            T = int(out["makespan"][i]) if ok else out["paths"].shape[2] - 1
+            paths = out["paths"][i, :, : T + 1].numpy().astype(np.int64)
+            plans.append(
+                Plan(
+                    paths if ok else None,
+                    status="solved" if ok else "failed",
+                    runtime_s=float(out["runtime_s"][i]),
+                    message="" if ok else f"not all agents on their goals after {T} steps",
+                )
+            )
+        return plans

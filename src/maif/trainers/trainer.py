@@ -1,0 +1,407 @@
+"""The reusable MFC-EQ trainer (paper Algorithm 1) composed from torchrl pieces.
+
+One iteration: collect a batch with the exploration policy -> store it (and optionally write it
+to a dataset) -> record finished episodes in the curriculum -> ``updates_per_batch`` gradient
+steps of the envelope loss, each followed by a soft target update and a homotopy step -> anneal
+the exploration -> sync the collectors' weights -> log, evaluate, checkpoint. Promotion to a
+new curriculum level rebuilds the collectors (and empties the buffer when the agent count
+changes, since transitions of different ``M`` do not stack).
+
+Every piece can be passed in instead of built from the config, and hooks
+(``post_collect``, ``post_update``, ``post_iteration``, ``post_eval``) receive the trainer and a
+tensordict or dict of what just happened.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDictBase
+from tqdm.auto import tqdm
+
+from maif.data.trajectories import TransitionWriter, prefill_buffer
+from maif.envs import InstanceGenerator
+from maif.metrics import path_metrics
+from maif.trainers import builders
+from maif.trainers.checkpoint import (
+    read_checkpoint,
+    rng_state,
+    set_rng_state,
+    write_checkpoint,
+)
+from maif.trainers.config import TrainConfig
+from maif.trainers.curriculum import Curriculum
+from maif.trainers.loggers import make_logger
+from maif.trainers.solver import greedy_rollout
+
+__all__ = ["MFCEQTrainer", "HOOK_EVENTS"]
+
+log = logging.getLogger(__name__)
+
+HOOK_EVENTS = ("post_collect", "post_update", "post_iteration", "post_eval")
+
+
+class MFCEQTrainer:
+    """Train MFC-EQ from a :class:`~maif.trainers.config.TrainConfig`.
+
+    Args:
+        cfg: the config (a ``TrainConfig`` or an OmegaConf node of one).
+
+    Keyword Args:
+        value_network, policy, loss, optimizer, replay_buffer, target_updater, homotopy,
+        curriculum, logger: pieces to use instead of building them from ``cfg``.
+        replay_buffer_factory: builds an empty buffer (used when the curriculum changes the
+            agent count; default: from ``cfg.buffer`` unless ``replay_buffer`` was given).
+        collector_factory: ``(policy, map_size, num_agents, seed, total_frames) -> collector``.
+
+    Example:
+        >>> import tempfile
+        >>> from maif.trainers import MFCEQTrainer, load_config
+        >>> cfg = load_config(["experiment=smoke", f"out_dir={tempfile.mkdtemp()}",
+        ...                    "collector.total_frames=64", "progress=false", "eval.every=0"])
+        >>> trainer = MFCEQTrainer(cfg)
+        >>> trainer.train().frames
+        64
+    """
+
+    def __init__(
+        self,
+        cfg: TrainConfig,
+        *,
+        value_network=None,
+        policy=None,
+        loss=None,
+        optimizer=None,
+        replay_buffer=None,
+        replay_buffer_factory: Callable | None = None,
+        target_updater=None,
+        homotopy=None,
+        curriculum: Curriculum | None = None,
+        logger=None,
+        collector_factory: Callable | None = None,
+    ) -> None:
+        if not isinstance(cfg, TrainConfig):
+            cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), cfg))
+        self.cfg = cfg
+        torch.manual_seed(cfg.seed)
+        self.out_dir = Path(cfg.out_dir)
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.value_network = value_network or builders.make_value_network(cfg.model, cfg.env.fov)
+        self.policy = policy or builders.make_policy(self.value_network, cfg.exploration)
+        self.loss = loss or builders.make_loss(self.value_network, cfg.loss)
+        self.optimizer = optimizer or builders.make_optimizer(self.loss, cfg.optim)
+        self.replay_buffer_factory = replay_buffer_factory or (
+            None
+            if replay_buffer is not None
+            else lambda: builders.make_replay_buffer(cfg.buffer, self.out_dir / "buffer_storage")
+        )
+        self.replay_buffer = replay_buffer or self.replay_buffer_factory()
+        self.target_updater = target_updater or builders.make_target_updater(self.loss, cfg.loss)
+        self.homotopy = homotopy or builders.make_homotopy(self.loss, cfg.loss)
+        self.curriculum = curriculum or Curriculum(
+            cfg.curriculum.levels, cfg.curriculum.threshold, cfg.curriculum.window
+        )
+        self.logger = logger if logger is not None else make_logger(cfg, self.out_dir)
+        self.collector_factory = collector_factory or self._default_collector
+        self.hooks: dict[str, list[Callable]] = {e: [] for e in HOOK_EVENTS}
+        self.writer = (
+            TransitionWriter(cfg.buffer.write_dataset) if cfg.buffer.write_dataset else None
+        )
+        self.iteration = self.frames = self.updates = 0
+        self._collectors_built = 0
+        self._buffer_agents: int | None = None
+        if cfg.buffer.prefill_from:
+            n = prefill_buffer(self.replay_buffer, cfg.buffer.prefill_from)
+            log.info("pre-filled the replay buffer with %d transitions", n)
+        if self.logger is not None:
+            self.logger.log_hparams(OmegaConf.to_container(OmegaConf.structured(cfg)))
+
+    # ------------------------------------------------------------------ hooks
+    def register_hook(self, event: str, fn: Callable) -> None:
+        """Call ``fn(trainer, payload)`` at ``event`` (one of :data:`HOOK_EVENTS`)."""
+        if event not in self.hooks:
+            raise ValueError(f"unknown hook event {event!r}; events: {list(HOOK_EVENTS)}")
+        self.hooks[event].append(fn)
+
+    def _call(self, event: str, payload) -> None:
+        for fn in self.hooks[event]:
+            fn(self, payload)
+
+    # ------------------------------------------------------------------ collection
+    def _default_collector(self, policy, map_size, num_agents, seed, total_frames):
+        return builders.make_collector(
+            self.cfg.env, self.cfg.collector, policy, map_size, num_agents, seed, total_frames
+        )
+
+    def _transition_keys(self) -> list:
+        return list(dict.fromkeys([*self.loss.in_keys, ("next", "truncated")]))
+
+    # ------------------------------------------------------------------ one iteration
+    def _update(self) -> dict[str, float]:
+        stats: dict[str, float] = {}
+        for _ in range(self.cfg.optim.updates_per_batch):
+            sample = self.replay_buffer.sample().to(self.cfg.device)
+            out = self.loss(sample)
+            total = out["loss_a"] + out["loss_b"]
+            total.backward()
+            if self.cfg.optim.grad_clip > 0:
+                grad_norm = torch.nn.utils.clip_grad_norm_(
+                    self.loss.value_network_params.values(True, True), self.cfg.optim.grad_clip
+                )
+                stats["train/grad_norm"] = float(grad_norm)
+            self.optimizer.step()
+            self.optimizer.zero_grad(set_to_none=True)
+            self.target_updater.step()
+            self.homotopy.step()
+            if self.cfg.buffer.prioritized:
+                self.replay_buffer.update_tensordict_priority(sample)
+            self.updates += 1
+            stats.update(
+                {
+                    "train/loss": float(total.detach()),
+                    "train/l_a": float(out["l_a"]),
+                    "train/l_b": float(out["l_b"]),
+                    "train/zeta": float(out["zeta"]),
+                }
+            )
+            self._call("post_update", out)
+        return stats
+
+    def _store(self, batch: TensorDictBase) -> TensorDictBase:
+        data = batch.reshape(-1).select(*self._transition_keys(), strict=False).cpu()
+        M = data["agents"].shape[-1]
+        if self._buffer_agents not in (None, M):
+            if self.replay_buffer_factory is None:
+                raise ValueError(
+                    f"the agent count changed {self._buffer_agents} -> {M}: pass "
+                    "replay_buffer_factory= so the trainer can build a buffer for the new level"
+                )
+            log.info("agent count %s -> %d: starting a new replay buffer", self._buffer_agents, M)
+            self.replay_buffer = self.replay_buffer_factory()
+        self._buffer_agents = M
+        if self.writer is not None:
+            self.writer.write(data)
+        self.replay_buffer.extend(data)
+        return data
+
+    def _step_exploration(self, frames: int) -> float | None:
+        last = self.policy.module[-1] if hasattr(self.policy, "module") else None
+        if last is not None and hasattr(last, "step"):
+            last.step(frames)
+            for name in ("beta", "eps"):
+                if hasattr(last, name):
+                    return float(getattr(last, name))
+        return None
+
+    def _iteration(self, batch: TensorDictBase, collector, timers: dict) -> bool:
+        t0 = time.perf_counter()
+        data = self._store(batch)
+        self.frames += batch.numel()
+        promoted = self.curriculum.record(data["next", "terminated"], data["next", "done"])
+        self._call("post_collect", data)
+        stats = {}
+        if len(self.replay_buffer) >= self.cfg.collector.init_random_frames:
+            stats = self._update()
+        explore = self._step_exploration(batch.numel())
+        collector.update_policy_weights_()
+        timers["update"] = time.perf_counter() - t0
+        self.iteration += 1
+        level_map, level_agents = self.curriculum.current
+        stats.update(
+            {
+                "train/success_rate": self.curriculum.success_rate,
+                "train/episodes": float(self.curriculum.episodes),
+                "train/level": float(self.curriculum.level),
+                "train/map_size": float(level_map),
+                "train/num_agents": float(level_agents),
+                "train/updates": float(self.updates),
+                "timers/collect_s": timers["collect"],
+                "timers/update_s": timers["update"],
+                "timers/frames_per_s": batch.numel() / max(timers["collect"], 1e-9),
+            }
+        )
+        if explore is not None:
+            stats["train/exploration"] = explore
+        if self.logger is not None and self.iteration % self.cfg.logger.log_every == 0:
+            for k, v in stats.items():
+                if v == v:  # skip nan
+                    self.logger.log_scalar(k, v, step=self.frames)
+        every = self.cfg.eval.every
+        if every and self.iteration % every == 0:
+            self.evaluate()
+        if self.cfg.checkpoint_every and self.iteration % self.cfg.checkpoint_every == 0:
+            self.save()
+        self._call("post_iteration", stats)
+        self.last_stats = stats
+        return promoted
+
+    # ------------------------------------------------------------------ main loop
+    def _done(self) -> bool:
+        it = self.cfg.max_iterations
+        return self.frames >= self.cfg.collector.total_frames or (
+            it is not None and self.iteration >= it
+        )
+
+    def train(self) -> MFCEQTrainer:
+        """Run until ``collector.total_frames`` (or ``max_iterations``); returns ``self``."""
+        bar = tqdm(
+            total=self.cfg.collector.total_frames,
+            initial=self.frames,
+            disable=not self.cfg.progress,
+            unit="frames",
+            dynamic_ncols=True,
+        )
+        try:
+            while not self._done():
+                map_size, num_agents = self.curriculum.current
+                seed = self.cfg.seed + 1_000_003 * (self._collectors_built + 1) + self.iteration
+                self._collectors_built += 1
+                remaining = self.cfg.collector.total_frames - self.frames
+                collector = self.collector_factory(
+                    self.policy, map_size, num_agents, seed, remaining
+                )
+                try:
+                    t = time.perf_counter()
+                    for batch in collector:
+                        timers = {"collect": time.perf_counter() - t}
+                        promoted = self._iteration(batch, collector, timers)
+                        bar.update(batch.numel())
+                        bar.set_postfix(
+                            success=f"{self.curriculum.success_rate:.2f}",
+                            level=self.curriculum.level,
+                            fps=f"{self.last_stats['timers/frames_per_s']:.0f}",
+                        )
+                        if promoted or self._done():
+                            break
+                        t = time.perf_counter()
+                    else:
+                        break  # the collector ran out of frames
+                finally:
+                    collector.shutdown()
+        finally:
+            bar.close()
+        self.save()
+        return self
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self) -> dict[str, float]:
+        """Greedy rollouts on instances of the current level at ``eval.preference``."""
+        cfg = self.cfg
+        map_size, num_agents = self.curriculum.current
+        gen = InstanceGenerator(
+            map_size,
+            cfg.env.formation_size,
+            num_agents,
+            cfg.env.density,
+            seed=cfg.seed + 99_991 + self.curriculum.level,
+        )
+        insts = gen.sample(cfg.eval.num_episodes)
+        self.value_network.eval()
+        out = greedy_rollout(
+            self.value_network,
+            insts,
+            lam=cfg.eval.preference,
+            max_steps=cfg.env.max_steps,
+            fov=cfg.env.fov,
+            device=cfg.device,
+        )
+        self.value_network.train()
+        rows = [path_metrics(out["paths"][i], insts["goals"][i]) for i in range(insts.shape[0])]
+        ok = [r for r in rows if r["success"]]
+        metrics = {"eval/success_rate": sum(r["success"] for r in rows) / len(rows)}
+        for key in ("makespan", "F_avg", "MIX(0.5)"):
+            if ok:
+                metrics[f"eval/{key}"] = sum(r[key] for r in ok) / len(ok)
+        if self.logger is not None:
+            for k, v in metrics.items():
+                self.logger.log_scalar(k, v, step=self.frames)
+        n_eval = self.iteration // max(cfg.eval.every, 1)
+        if cfg.eval.gif_every and n_eval % cfg.eval.gif_every == 0:
+            self._write_gif(insts[0], out["paths"][0])
+        self._call("post_eval", metrics)
+        log.info("eval at %d frames: %s", self.frames, metrics)
+        return metrics
+
+    def _write_gif(self, instance, paths) -> Path:
+        from maif.envs.render import replay_frames, write_gif
+
+        path = self.out_dir / "eval" / f"iter_{self.iteration:06d}.gif"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_gif(replay_frames(instance, paths), path)
+        log_gif = getattr(self.logger, "log_gif", None)
+        if log_gif is not None:
+            log_gif("eval/episode", path, step=self.frames)
+        return path
+
+    # ------------------------------------------------------------------ checkpoints
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.out_dir / "checkpoints" / "last.pt"
+
+    def state_dict(self) -> dict:
+        last = self.policy.module[-1] if hasattr(self.policy, "module") else None
+        explore = last._scheduler.state_dict() if hasattr(last, "_scheduler") else None
+        return {
+            "config": asdict(self.cfg),
+            "loss": self.loss.state_dict(),
+            "policy_network": self.value_network.state_dict(),
+            "exploration": {
+                "module": last.state_dict() if last is not None else None,
+                "schedule": explore,
+            },
+            "optimizer": self.optimizer.state_dict(),
+            "homotopy": self.homotopy.state_dict(),
+            "curriculum": self.curriculum.state_dict(),
+            "counters": {
+                "iteration": self.iteration,
+                "frames": self.frames,
+                "updates": self.updates,
+                "collectors_built": self._collectors_built,
+            },
+            "rng": rng_state(),
+        }
+
+    def save(self, path: str | Path | None = None) -> Path:
+        """Write a checkpoint (default ``out_dir/checkpoints/last.pt``)."""
+        path = Path(path) if path is not None else self.checkpoint_path
+        write_checkpoint(self.state_dict(), path)
+        if self.cfg.buffer.checkpoint:
+            self.replay_buffer.dumps(path.with_name(path.name + ".buffer"))
+        log.info("checkpoint: %s (iteration %d, %d frames)", path, self.iteration, self.frames)
+        return path
+
+    def load_state_dict(self, state: dict, source: str = "checkpoint") -> None:
+        try:
+            self.loss.load_state_dict(state["loss"])
+            self.value_network.load_state_dict(state["policy_network"])
+            self.optimizer.load_state_dict(state["optimizer"])
+        except (RuntimeError, KeyError, ValueError) as err:
+            raise ValueError(f"{source} does not match this model or optimizer: {err}") from err
+        ex = state["exploration"]
+        last = self.policy.module[-1] if hasattr(self.policy, "module") else None
+        if ex["module"] is not None and last is not None:
+            last.load_state_dict(ex["module"])
+            if ex["schedule"] is not None and hasattr(last, "_scheduler"):
+                last._scheduler.load_state_dict(ex["schedule"])
+        self.homotopy.load_state_dict(state["homotopy"])
+        self.curriculum.load_state_dict(state["curriculum"])
+        c = state["counters"]
+        self.iteration, self.frames, self.updates = c["iteration"], c["frames"], c["updates"]
+        self._collectors_built = c.get("collectors_built", 0)
+        set_rng_state(state["rng"])
+
+    def load(self, path: str | Path) -> None:
+        """Restore a checkpoint written by :meth:`save` (and its buffer, if saved)."""
+        state = read_checkpoint(path)
+        self.load_state_dict(state, source=f"checkpoint {str(path)!r}")
+        buf = Path(path).with_name(Path(path).name + ".buffer")
+        if self.cfg.buffer.checkpoint and buf.is_dir():
+            self.replay_buffer.loads(buf)
+            self._buffer_agents = self.curriculum.current[1]
+        log.info("resumed from %s at iteration %d (%d frames)", path, self.iteration, self.frames)

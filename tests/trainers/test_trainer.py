@@ -1,0 +1,226 @@
+"""The MFC-EQ trainer end to end on the smoke config."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from maif.cli import main
+from maif.data import load_instances, save_instances
+from maif.data.trajectories import load_transitions
+from maif.envs import InstanceGenerator
+from maif.trainers import MFCEQTrainer, greedy_rollout, load_config
+from maif.trainers.checkpoint import read_checkpoint
+from maif.trainers.curriculum import Curriculum
+from maif.trainers.solver import load_policy_network
+
+
+def smoke(tmp_path, *extra):
+    return load_config(["experiment=smoke", f"out_dir={tmp_path}", "progress=false", *extra])
+
+
+def scalars(out_dir: Path, name: str) -> list[float]:
+    (path,) = out_dir.glob(f"logs/*/scalars/{name}.csv")
+    with open(path) as f:
+        return [float(row[1]) for row in csv.reader(f)]
+
+
+@pytest.mark.slow
+def test_smoke_training_loss_decreases_and_logs_csv(tmp_path):
+    cfg = smoke(
+        tmp_path,
+        "collector.total_frames=2048",
+        "optim.updates_per_batch=4",
+        "loss.homotopy_updates=100000",
+        "eval.every=0",
+    )
+    trainer = MFCEQTrainer(cfg).train()
+    assert trainer.frames == 2048 and trainer.updates > 0
+    loss = scalars(tmp_path, "train/l_a")
+    k = max(len(loss) // 4, 1)
+    assert sum(loss[-k:]) / k < sum(loss[:k]) / k
+    assert (tmp_path / "checkpoints" / "last.pt").is_file()
+
+
+def test_checkpoint_round_trip_gives_identical_outputs(tmp_path):
+    cfg = smoke(tmp_path, "collector.total_frames=256", "eval.every=0")
+    trainer = MFCEQTrainer(cfg).train()
+    insts = InstanceGenerator(12, 3, 3, seed=5).sample(3)
+    a = greedy_rollout(trainer.value_network, insts, max_steps=10)
+    net, fov = load_policy_network(trainer.checkpoint_path)
+    b = greedy_rollout(net, insts, max_steps=10)
+    assert fov == 9 and torch.equal(a["paths"], b["paths"])
+    # a fresh trainer restored from the checkpoint has the same parameters and counters
+    other = MFCEQTrainer(smoke(tmp_path / "other", "eval.every=0"))
+    other.load(trainer.checkpoint_path)
+    assert other.frames == trainer.frames and other.updates == trainer.updates
+    for (k, v), (k2, v2) in zip(
+        trainer.loss.state_dict().items(), other.loss.state_dict().items(), strict=True
+    ):
+        assert k == k2 and torch.equal(v, v2)
+
+
+def test_resume_after_interruption_continues_counters(tmp_path):
+    run = tmp_path / "run"
+    # the first run stops after 4 iterations, as if killed after its checkpoint
+    assert (
+        main(
+            [
+                "train",
+                "experiment=smoke",
+                f"out_dir={run}",
+                "progress=false",
+                "max_iterations=4",
+                "eval.every=0",
+            ]
+        )
+        == 0
+    )
+    first = read_checkpoint(run)["counters"]
+    assert first["iteration"] == 4
+    assert main(["train", f"resume={run}", "max_iterations=6", "progress=false"]) == 0
+    second = read_checkpoint(run)["counters"]
+    assert second["iteration"] == 6 and second["frames"] > first["frames"]
+    assert second["updates"] > first["updates"]
+
+
+def test_corrupt_and_mismatched_checkpoints(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="corrupt or unreadable"):
+        read_checkpoint(bad)
+    with pytest.raises(ValueError, match="does not exist"):
+        read_checkpoint(tmp_path / "missing.pt")
+    trainer = MFCEQTrainer(smoke(tmp_path / "a", "collector.total_frames=64", "eval.every=0"))
+    trainer.train()
+    bigger = MFCEQTrainer(smoke(tmp_path / "b", "model.hidden=64", "eval.every=0"))
+    with pytest.raises(ValueError, match="does not match"):
+        bigger.load(trainer.checkpoint_path)
+    assert main(["train", f"resume={tmp_path / 'nothing'}"]) == 2
+
+
+def test_curriculum_promotion():
+    cur = Curriculum([(10, 2), (12, 3), (14, 4)], threshold=0.5, window=4)
+    done = torch.ones(3, dtype=torch.bool)
+    assert not cur.record(terminated=torch.tensor([True, False, True]), done=done)
+    assert cur.record(terminated=torch.tensor([True]), done=torch.tensor([True]))
+    assert cur.level == 1 and len(cur.state_dict()["outcomes"]) == 0  # the window restarts
+    # steps that did not end an episode are not counted
+    assert not cur.record(
+        terminated=torch.ones(8, dtype=torch.bool), done=torch.zeros(8, dtype=torch.bool)
+    )
+    assert cur.episodes == 4
+    with pytest.raises(ValueError, match="threshold"):
+        Curriculum([(10, 2)], threshold=2.0)
+
+
+class PromoteOnce(Curriculum):
+    """Promotes at the first recorded batch: drives the trainer's promotion path."""
+
+    def record(self, terminated, done):
+        super().record(terminated, done)
+        if self.level == 0:
+            self.level = 1
+            return True
+        return False
+
+
+def test_trainer_promotes_and_rebuilds_the_collector(tmp_path):
+    cfg = smoke(tmp_path, "collector.total_frames=192", "eval.every=0")
+    built = []
+
+    def factory(policy, map_size, num_agents, seed, total_frames):
+        built.append((map_size, num_agents, total_frames))
+        return trainer._default_collector(policy, map_size, num_agents, seed, total_frames)
+
+    trainer = MFCEQTrainer(
+        cfg, curriculum=PromoteOnce([(12, 3), (14, 4)]), collector_factory=factory
+    )
+    trainer.train()
+    assert built == [(12, 3, 192), (14, 4, 128)]
+    assert read_checkpoint(trainer.checkpoint_path)["curriculum"]["level"] == 1
+    # the buffer was emptied when M changed: it holds transitions of 4 agents only
+    assert len(trainer.replay_buffer) == 128
+    assert trainer.replay_buffer.sample(4)["agents", "action"].shape[-2] == 4
+    assert scalars(tmp_path, "train/level")[-1] == 1.0
+
+
+def test_hooks_and_dataset_round_trip(tmp_path):
+    cfg = smoke(
+        tmp_path,
+        "collector.total_frames=128",
+        "eval.every=0",
+        f"buffer.write_dataset={tmp_path / 'data'}",
+    )
+    seen = []
+    trainer = MFCEQTrainer(cfg)
+    trainer.register_hook("post_iteration", lambda t, stats: seen.append(t.iteration))
+    with pytest.raises(ValueError, match="unknown hook event"):
+        trainer.register_hook("nope", print)
+    trainer.train()
+    assert seen == [1, 2]
+    data = load_transitions(tmp_path / "data")
+    assert data.shape[0] == 128 // 1 // 1 and data["next", "agents", "reward"].shape[-1] == 2
+    # a second trainer pre-fills its buffer from the dataset
+    cfg2 = smoke(tmp_path / "b", f"buffer.prefill_from={tmp_path / 'data'}", "eval.every=0")
+    assert len(MFCEQTrainer(cfg2).replay_buffer) == 128
+
+
+@pytest.mark.slow
+def test_two_collector_processes(tmp_path):
+    cfg = smoke(
+        tmp_path, "collector.num_collectors=2", "collector.total_frames=256", "eval.every=0"
+    )
+    trainer = MFCEQTrainer(cfg).train()
+    assert trainer.frames == 256 and trainer.updates > 0
+
+
+@pytest.mark.slow
+def test_wandb_offline_writes_its_files(tmp_path, monkeypatch):
+    pytest.importorskip("wandb")
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    cfg = smoke(
+        tmp_path, "logger=wandb", "collector.total_frames=128", "eval.every=2", "eval.gif_every=1"
+    )
+    trainer = MFCEQTrainer(cfg).train()
+    trainer.logger.experiment.finish()
+    runs = list((tmp_path / "wandb").glob("offline-run-*"))
+    assert runs, list(tmp_path.rglob("*"))
+    assert list(runs[0].glob("*.wandb"))
+    assert list((tmp_path / "eval").glob("*.gif"))
+
+
+def test_evaluate_cli_with_a_checkpoint(tmp_path):
+    trainer = MFCEQTrainer(smoke(tmp_path / "run", "collector.total_frames=64", "eval.every=0"))
+    trainer.train()
+    save_instances(
+        InstanceGenerator(12, 3, 3, dynamic=True, switch_step=5, seed=1).sample(4), tmp_path / "set"
+    )
+    rc = main(
+        [
+            "evaluate",
+            "solver=mfceq",
+            f"solver.checkpoint={trainer.checkpoint_path}",
+            "solver.preference=0.5",
+            f"instances={tmp_path / 'set'}",
+            f"out={tmp_path / 'out'}",
+            "solver.max_steps=20",
+        ]
+    )
+    assert rc == 0
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert 0.0 <= summary["success_rate"] <= 1.0
+    assert load_instances(tmp_path / "set").shape[0] == 4
+
+
+def test_bad_config_overrides(tmp_path):
+    with pytest.raises(ValueError, match="bad train config"):
+        load_config(["experiment=nope"])
+    with pytest.raises(ValueError, match="bad train config"):
+        load_config(["optim.lr=fast"])
+    with pytest.raises(ValueError, match="key=value"):
+        load_config(["optim.lr"])
