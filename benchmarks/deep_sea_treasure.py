@@ -10,7 +10,7 @@ environment's own Pareto front (``env.unwrapped.pareto_front(gamma)``).
 
 Run::
 
-    python3 benchmarks/deep_sea_treasure.py --steps 6000 --seed 0
+    python3 benchmarks/deep_sea_treasure.py --seed 0
 """
 
 from __future__ import annotations
@@ -43,17 +43,17 @@ NUM_ACTIONS = 4
 
 @dataclasses.dataclass
 class Config:
-    steps: int = 6000  # gradient steps (one per vector-env step)
+    steps: int = 3000  # gradient steps (one per vector-env step)
     num_envs: int = 16
-    batch_size: int = 64
+    batch_size: int = 128
     buffer_size: int = 50_000
     warmup: int = 500  # transitions before learning
-    lr: float = 1e-3
+    lr: float = 3e-4
     gamma: float = 0.99
-    tau: float = 0.01
+    tau: float = 0.005
     num_preferences: int = 8
     eps_init: float = 1.0
-    eps_end: float = 0.05
+    eps_end: float = 0.1
     eps_frac: float = 0.5  # fraction of steps to anneal epsilon
     homotopy_frac: float = 1.0  # fraction of steps over which zeta goes 0 -> 1
     hidden: int = 64

@@ -88,7 +88,7 @@ class MockMAiFEnv(EnvBase):
         action = tensordict["agents", "action"]
         assert action.shape == (B, M, 5) and bool((action.sum(-1) == 1).all())
         self._t = self._t + 1
-        terminated = (torch.rand(B, 1) < 0.1)
+        terminated = torch.rand(B, 1) < 0.1
         truncated = (self._t >= self.max_steps).unsqueeze(-1) & ~terminated
         out = TensorDict({"agents": agents_td(B, M), "preference": self._pref.clone()}, [B])
         out["agents", "mean_action"] = action.float().mean(-2, keepdim=True).expand(B, M, 5)

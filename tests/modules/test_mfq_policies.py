@@ -40,9 +40,7 @@ def _seed_and_threads():
 
 def q_td(q: torch.Tensor, pref: torch.Tensor) -> TensorDict:
     B, M = q.shape[:2]
-    return TensorDict(
-        {"preference": pref, "agents": TensorDict({"action_value": q}, [B, M])}, [B]
-    )
+    return TensorDict({"preference": pref, "agents": TensorDict({"action_value": q}, [B, M])}, [B])
 
 
 class FixedQ(torch.nn.Module):

@@ -1,0 +1,53 @@
+"""Reduced deep-sea-treasure check of EnvelopeMeanFieldLoss against the env's known CCS.
+
+The full run is ``benchmarks/deep_sea_treasure.py`` (results in benchmarks/results/learner.md).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+pytest.importorskip("mo_gymnasium")
+
+BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "deep_sea_treasure.py"
+
+
+def _load_benchmark():
+    spec = importlib.util.spec_from_file_location("dst_benchmark", BENCH)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # dataclasses resolve annotations through sys.modules
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore")
+def test_dst_recovers_part_of_the_ccs():
+    dst = _load_benchmark()
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        cfg = dst.Config(
+            steps=1500,
+            warmup=300,
+            lr=1e-3,
+            batch_size=64,
+            tau=0.01,
+            eps_end=0.05,
+            eval_points=11,
+            seed=0,
+        )
+        value_net, _ = dst.train(cfg)
+        res = dst.evaluate(value_net, cfg)
+    finally:
+        torch.set_num_threads(n)
+    assert res["num_ccs"] == 10
+    # the extremes (0.7 at one step, 23.7 at 19 steps) and some middle points
+    assert res["found"][0] and res["found"][-1]
+    assert res["num_found"] >= 3
+    assert res["mean_utility_gap"] < 0.5 * abs(res["mean_optimal_utility"]) + 2.0
