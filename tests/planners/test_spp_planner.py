@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -116,11 +118,16 @@ def test_spp_timeout_is_reported(make_instances):
 
 @pytest.mark.slow
 def test_spp_runtime_64x64_30_agents(make_instances):
-    """Target of issue 5: <= 1 s per instance (mean) for 30 agents on 64 x 64."""
+    """Target of issue 5: <= 1 s per instance (mean) for 30 agents on 64 x 64.
+
+    Measured as process CPU time, so a loaded machine does not fail it; the bound leaves 2x
+    slack over the reference 2-core CPU (about 0.95 s there).
+    """
     times = []
     for inst in make_instances(3, seed=0, map_size=64, formation_size=9, num_agents=30):
+        t0 = time.process_time()
         plan = SPP(lam=0.5).solve(inst)
-        times.append(plan.runtime_s)
+        times.append(time.process_time() - t0)
         if plan.success:
             validate_solution(inst, plan.paths)
-    assert np.mean(times) < 2.0  # 1 s on the reference 2-core CPU, slack for loaded CI
+    assert np.mean(times) < 2.0

@@ -125,6 +125,14 @@ class EvaluationResult:
         rows: one metrics dict per instance (:data:`~maif.data.solutions.METRIC_COLUMNS`).
         plans: the raw :class:`~maif.planners.common.Plan` per instance.
         statuses: counts of ``solved``, ``failed``, ``timeout``, ``error`` and ``invalid``.
+
+    Example:
+        >>> from maif.envs.grid import parse_map
+        >>> from maif.data import make_instance_set
+        >>> from maif.planners.swarm import SWARM
+        >>> res = run_solver(SWARM(), make_instance_set(**parse_map("a.A")), progress=False)
+        >>> res.statuses, res.summary["success_rate"]
+        ({'solved': 1}, 1.0)
     """
 
     solutions: TensorDict

@@ -48,6 +48,10 @@ class SolverSpec:
             ``"module:attribute"`` resolved on first use.
         options: accepted option names (``solver.KEY``); empty = whatever the factory takes.
         help: one line for error messages and ``--help``.
+
+    Example:
+        >>> SolverSpec("spp", "maif.planners.spp:SPP").resolve().__name__
+        'SPP'
     """
 
     name: str
@@ -72,7 +76,7 @@ BUILTIN_SOLVERS: dict[str, SolverSpec] = {
     "spp": SolverSpec(
         "spp",
         "maif.planners.spp:SPP",
-        ("lam", "priority", "max_t", "time_limit_s"),
+        ("lam", "priority", "max_t", "time_limit_s", "deviation"),
         "scalarized prioritized planning (lam in [0, 1])",
     ),
     "swarm": SolverSpec(

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import heapq
 from collections.abc import Sequence
+from typing import Literal
 
 import numpy as np
 
@@ -114,8 +115,12 @@ class DeviationTable:
         if k == 0:
             self.rows = [(-_INF, _INF, -_INF, _INF, 0.0, 0.0, 0.0, 0.0)] * T1
             self.m = 0
+            self.base = [0] * T1
             return
         srt = np.sort(others, axis=1)  # [T+1, k, 2]
+        med = srt[:, (k - 1) // 2]  # the others' own lower median
+        #: ``base[t]``: the deviation ``F`` of the other agents alone at step ``t``
+        self.base = np.abs(srt - med[:, None]).sum((1, 2)).tolist()
         lo = srt[:, m - 1] if m >= 1 else np.full((T1, 2), -(1 << 40))
         hi = srt[:, m]
         s_lo = srt[:, :m].sum(1)  # [T+1, 2]
@@ -176,6 +181,7 @@ def spacetime_astar(
     dev: DeviationTable | None = None,
     max_t: int = 256,
     deadline: Deadline | None = None,
+    deviation: Literal["share", "subset"] = "share",
 ) -> list[int] | None:
     """Space-time A* of one agent against a reservation table.
 
@@ -192,6 +198,9 @@ def spacetime_astar(
         lam: weight of the makespan term, in ``[0, 1]``.
         dev: look-ups of the agent's deviation share (``None``: no deviation term).
         max_t: horizon; no path longer than this is searched.
+        deviation: ``"share"``: the deviation term is the agent's own share ``F^i`` among
+            itself and the agents in ``dev``; ``"subset"``: the whole deviation ``F`` of that
+            subset with the agent on ``v``.
         deadline: raises :class:`~maif.planners.common.PlannerTimeoutError` when spent.
 
     Returns:
@@ -208,6 +217,16 @@ def spacetime_astar(
     mu = 1.0 - lam
     use_dev = dev is not None and dev.k > 0 and mu > 0
     rows = dev.rows if use_dev else None
+    total = dev.total if (use_dev and deviation == "subset") else None
+    if total is not None:
+        m2k = 2 * dev.m - dev.k  # m * d - (k - m) * d
+        # admissible deviation heuristic: each of the >= h(v) remaining steps adds at least the
+        # others' own deviation F (adding an agent never lowers the optimal L1 spread)
+        base = dev.base + [dev.base[-1]] * max(0, max_t + 2 - len(dev.base))
+        cum = [0.0]
+        for b in base:
+            cum.append(cum[-1] + b)
+        # cum[t] = sum_{s < t} base[s]; remaining from t1+1 .. t1+hu: cum[t1+hu+1] - cum[t1+1]
     W = graph.W
     if use_dev:
         xr = [v // W - dev.g0 for v in range(HW)]
@@ -252,7 +271,17 @@ def spacetime_astar(
             if hu < 0 or t1 + hu > max_t:
                 continue
             ng = g + lam
-            if rows is not None:
+            if total is not None:
+                row = row_t
+                x0 = xr[u]
+                x1 = xc[u]
+                d0 = row[0] if x0 < row[0] else (row[1] if x0 > row[1] else x0)
+                d1 = row[2] if x1 < row[2] else (row[3] if x1 > row[3] else x1)
+                ng += mu * (
+                    m2k * d0 - row[4] + row[5] + (x0 - d0 if x0 > d0 else d0 - x0)
+                    + m2k * d1 - row[6] + row[7] + (x1 - d1 if x1 > d1 else d1 - x1)
+                )
+            elif rows is not None:
                 row = row_t
                 x0 = xr[u]
                 x1 = xc[u]
@@ -270,5 +299,8 @@ def spacetime_astar(
                 best[nk] = ng
                 parent[nk] = key
                 ctr += 1
-                heapq.heappush(heap, (ng + lam * hu, -t1, ctr, ng, u, t1))
+                fu = ng + lam * hu
+                if total is not None:
+                    fu += mu * (cum[t1 + hu + 1] - cum[t1 + 1])
+                heapq.heappush(heap, (fu, -t1, ctr, ng, u, t1))
     return None

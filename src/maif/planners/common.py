@@ -164,6 +164,12 @@ class Instance:
         goals: ``[M, 2]`` int64; also the desired formation.
         goals_switch: optional ``[M, 2]`` goals from ``switch_step`` on.
         switch_step: the step of the formation switch (with ``goals_switch``).
+
+    Example:
+        >>> import numpy as np
+        >>> inst = Instance(np.zeros((2, 3), dtype=bool), [[0, 0]], [[1, 2]])
+        >>> inst.start_cells, inst.goal_cells, inst.dynamic
+        ([0], [5], False)
     """
 
     grid: np.ndarray
@@ -244,6 +250,11 @@ class Plan:
         status: ``"solved"``, ``"failed"`` or ``"timeout"``.
         runtime_s: planning wall time.
         stats: planner-specific numbers (nodes expanded, CBS calls, ...).
+        message: why it failed (empty on success).
+
+    Example:
+        >>> Plan(None, "timeout").success
+        False
     """
 
     paths: np.ndarray | None

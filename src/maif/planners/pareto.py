@@ -42,6 +42,11 @@ class ParetoPoint:
         deviation: ``sum_{t=0..T} F(t)`` (integer).
         f_avg: ``deviation / M``.
         paths: ``[M, T+1, 2]`` joint paths.
+
+    Example:
+        >>> from maif.planners.common import Instance
+        >>> pareto_frontier(Instance.from_map("a.A"))[0].makespan
+        2
     """
 
     makespan: int

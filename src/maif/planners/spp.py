@@ -7,12 +7,22 @@ the scalarized f-value
 
 ``f(n) = lam * [T_n + dist(v, g)] + (1 - lam) * sum_{t=1..T_n} F^i_t``,
 
-where ``F^i_t`` is the agent's share of the formation deviation among itself and the
-higher-priority agents at ``t`` (those that finished stand on their goals). SPP is incomplete:
+where ``F^i_t`` is "the partial formation deviation involving agent i and the higher-priority
+agents at t" (those that finished stand on their goals). SPP is incomplete:
 if some agent finds no path within the horizon it reports failure, never an invalid plan.
 
 Choices where the paper is silent:
 
+- ``F^i_t`` (``deviation=``): ``"subset"`` (default) is the deviation ``F`` of the subset
+  {agent i} + higher-priority agents with agent i on ``v``, the literal reading of the paper's
+  sentence; ``"share"`` is agent i's own share ``F^i`` in that subset (the paper's symbol).
+  With DESIGN's lower median the share rewards lagging: for an even subset size the median
+  interval is unbounded below on one side, e.g. the second agent pays nothing whenever it is
+  behind the first in both coordinates. Measured on the 20 x 20, f = 3, M = 3 setting at
+  lam = 0.1, "share" gives ~30 % longer makespans and ~5x the deviation of "subset"; on the
+  paper's large settings both give about the same numbers. The deviation part of the f-value
+  gets the admissible heuristic ``sum`` of the higher-priority agents' own deviation over the
+  at least ``dist(v, g)`` remaining steps (adding an agent never lowers the L1 spread).
 - ``dist`` is the BFS distance (exact, still admissible) rather than the Manhattan distance;
   both give the same optimal cost per agent, BFS expands far fewer nodes around obstacles.
 - Default priority: the longest BFS distance to the goal first, ties by agent index
@@ -38,6 +48,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+from typing import Literal
 
 import numpy as np
 
@@ -78,6 +89,7 @@ class SPP:
         priority: ``"distance"`` (default), ``"index"`` or an explicit order of agent indices.
         max_t: planning horizon in steps.
         time_limit_s: wall-clock limit per instance (``None``: none).
+        deviation: ``"subset"`` or ``"share"``, the deviation term (module docstring).
 
     Example:
         >>> from maif.planners.common import Instance
@@ -93,8 +105,12 @@ class SPP:
         priority: str | Sequence[int] = "distance",
         max_t: int = 256,
         time_limit_s: float | None = 300.0,
+        deviation: Literal["share", "subset"] = "subset",
     ) -> None:
         lam = float(lam)
+        if deviation not in ("share", "subset"):
+            raise ValueError(f"SPP deviation must be 'share' or 'subset', got {deviation!r}")
+        self.deviation = deviation
         if not 0.0 <= lam <= 1.0:
             raise ValueError(f"SPP lam must lie in [0, 1], got {lam}")
         if int(max_t) < 1:
@@ -126,6 +142,7 @@ class SPP:
                 dev=dev,
                 max_t=self.max_t,
                 deadline=deadline,
+                deviation=self.deviation,
             )
             if path is None:
                 log.debug("SPP: agent %d (rank %d) found no path", i, rank)
