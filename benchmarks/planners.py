@@ -172,14 +172,16 @@ def jsa_front(args, records):
     solvers = [JSA(epsilon=round(1.0 + 0.1 * k, 1), time_limit_s=args.time_limit) for k in range(9)]
     solvers += [SWARM(w=w, time_limit_s=args.time_limit) for w in (1.0, 1.2, 1.4, 1.6)]
     solvers += [SPP(lam=lam, time_limit_s=args.time_limit) for lam in (0.1, 0.5, 0.9)]
+    solvers += [SPP(lam=0.1, time_limit_s=args.time_limit, deviation="share")]
     for solver in solvers:
         param = {"jsa": "epsilon", "swarm": "w", "spp": "lam"}[solver.name]
         param = getattr(solver, param)
+        name = solver.name + ("(share)" if getattr(solver, "deviation", "") == "share" else "")
         s = run(solver, td, args.workers)
-        records.append({"group": "jsa", "solver": solver.name, "param": param, **s})
+        records.append({"group": "jsa", "solver": name, "param": param, **s})
         dev = None if s["F_avg"] is None else 3 * s["F_avg"]
         lines.append(
-            f"| {solver.name} | {param:g} | {fmt(s['success_rate'])} | "
+            f"| {name} | {param:g} | {fmt(s['success_rate'])} | "
             f"{fmt(s['makespan'])} | {fmt(s['F_avg'], 3)} | {fmt(dev)} | "
             f"{fmt(s['runtime_s'], 3)} |"
         )

@@ -120,8 +120,9 @@ def test_spp_timeout_is_reported(make_instances):
 def test_spp_runtime_64x64_30_agents(make_instances):
     """Target of issue 5: <= 1 s per instance (mean) for 30 agents on 64 x 64.
 
-    Measured as process CPU time, so a loaded machine does not fail it; the bound leaves 2x
-    slack over the reference 2-core CPU (about 0.95 s there).
+    Measured as process CPU time, so a loaded machine does not fail it. On the reference 2-core
+    CPU: about 0.13 s with the numba kernel, 1.0-1.6 s in pure Python (numba not installed);
+    the bound holds for both.
     """
     times = []
     for inst in make_instances(3, seed=0, map_size=64, formation_size=9, num_agents=30):

@@ -76,7 +76,7 @@ BUILTIN_SOLVERS: dict[str, SolverSpec] = {
     "spp": SolverSpec(
         "spp",
         "maif.planners.spp:SPP",
-        ("lam", "priority", "max_t", "time_limit_s", "deviation"),
+        ("lam", "priority", "max_t", "time_limit_s", "deviation", "backend"),
         "scalarized prioritized planning (lam in [0, 1])",
     ),
     "swarm": SolverSpec(

@@ -31,6 +31,7 @@ from typing import Literal
 
 import numpy as np
 
+from maif.planners._astar_numba import HAVE_NUMBA, astar_kernel
 from maif.planners.common import Deadline, GridGraph
 
 __all__ = ["DeviationTable", "ReservationTable", "spacetime_astar"]
@@ -51,8 +52,16 @@ class ReservationTable:
         (True, True, False)
     """
 
-    def __init__(self, num_cells: int) -> None:
+    def __init__(self, num_cells: int, horizon: int | None = None) -> None:
         self.HW = num_cells
+        #: with a horizon, dense copies for the compiled kernel (steps ``0..horizon+1``)
+        self.horizon = horizon
+        if horizon is not None:
+            n = (horizon + 2) * num_cells
+            self.occ = np.zeros(n, dtype=np.bool_)
+            self.came = np.full(n, -1, dtype=np.int64)
+            self.goal_arr = np.full(num_cells, 1 << 60, dtype=np.int64)
+        self._buffers = None
         self.vertex: set[int] = set()
         self.edge: set[int] = set()
         #: cell -> first step from which a finished agent stands there forever
@@ -72,6 +81,27 @@ class ReservationTable:
                 self.edge.add((t * HW + v) * HW + cells[k + 1])
         self.goal_from[cells[-1]] = t0 + len(cells) - 1
         self.last_use[cells[-1]] = 1 << 60
+        if self.horizon is not None:
+            lim = self.horizon + 2
+            for k, v in enumerate(cells):
+                t = t0 + k
+                if t >= lim:
+                    break
+                self.occ[t * HW + v] = True
+                if k > 0:
+                    self.came[t * HW + v] = cells[k - 1]
+            self.goal_arr[cells[-1]] = t0 + len(cells) - 1
+
+    def buffers(self, max_t: int):
+        """Work arrays of the compiled kernel, reused across searches."""
+        n = (max_t + 1) * self.HW
+        if self._buffers is None or self._buffers[0].shape[0] < n:
+            self._buffers = (
+                np.full(n, 1e300),
+                np.empty(n, dtype=np.int64),
+                np.empty(n, dtype=np.int64),
+            )
+        return self._buffers
 
     def blocked(self, u: int, v: int, t: int) -> bool:
         """Whether the move ``u -> v`` from step ``t`` to ``t + 1`` collides."""
@@ -140,6 +170,11 @@ class DeviationTable:
             )
         )
 
+    def rows_array(self) -> np.ndarray:
+        """``rows`` as a ``[T+1, 8]`` float64 array (infinities clipped to +-1e18)."""
+        a = np.array(self.rows, dtype=np.float64).reshape(-1, 8)
+        return np.clip(a, -1e18, 1e18)
+
     def share(self, v: int, t: int) -> int:
         """``F^i`` of the agent at cell ``v`` and step ``t``."""
         row = self.rows[t if t < self.T else self.T]
@@ -182,6 +217,7 @@ def spacetime_astar(
     max_t: int = 256,
     deadline: Deadline | None = None,
     deviation: Literal["share", "subset"] = "share",
+    backend: Literal["auto", "python", "numba"] = "auto",
 ) -> list[int] | None:
     """Space-time A* of one agent against a reservation table.
 
@@ -201,6 +237,9 @@ def spacetime_astar(
         deviation: ``"share"``: the deviation term is the agent's own share ``F^i`` among
             itself and the agents in ``dev``; ``"subset"``: the whole deviation ``F`` of that
             subset with the agent on ``v``.
+        backend: ``"numba"`` runs the compiled kernel of :mod:`maif.planners._astar_numba`
+            (same search; needs ``numba`` and a table built with ``horizon >= max_t``),
+            ``"auto"`` uses it when possible.
         deadline: raises :class:`~maif.planners.common.PlannerTimeoutError` when spent.
 
     Returns:
@@ -218,6 +257,12 @@ def spacetime_astar(
     use_dev = dev is not None and dev.k > 0 and mu > 0
     rows = dev.rows if use_dev else None
     total = dev.total if (use_dev and deviation == "subset") else None
+    if backend != "python" and HAVE_NUMBA and res.horizon is not None and max_t <= res.horizon:
+        if deadline is not None:
+            deadline.check()
+        return _numba_search(graph, start, goal, h, res, lam, dev, max_t, use_dev, deviation)
+    if backend == "numba":
+        raise ValueError("backend='numba' needs numba and a ReservationTable with a horizon")
     if total is not None:
         m2k = 2 * dev.m - dev.k  # m * d - (k - m) * d
         # admissible deviation heuristic: each of the >= h(v) remaining steps adds at least the
@@ -278,8 +323,14 @@ def spacetime_astar(
                 d0 = row[0] if x0 < row[0] else (row[1] if x0 > row[1] else x0)
                 d1 = row[2] if x1 < row[2] else (row[3] if x1 > row[3] else x1)
                 ng += mu * (
-                    m2k * d0 - row[4] + row[5] + (x0 - d0 if x0 > d0 else d0 - x0)
-                    + m2k * d1 - row[6] + row[7] + (x1 - d1 if x1 > d1 else d1 - x1)
+                    m2k * d0
+                    - row[4]
+                    + row[5]
+                    + (x0 - d0 if x0 > d0 else d0 - x0)
+                    + m2k * d1
+                    - row[6]
+                    + row[7]
+                    + (x1 - d1 if x1 > d1 else d1 - x1)
                 )
             elif rows is not None:
                 row = row_t
@@ -304,3 +355,50 @@ def spacetime_astar(
                     fu += mu * (cum[t1 + hu + 1] - cum[t1 + 1])
                 heapq.heappush(heap, (fu, -t1, ctr, ng, u, t1))
     return None
+
+
+def _numba_search(graph, start, goal, h, res, lam, dev, max_t, use_dev, deviation):
+    nbr, nnbr = graph.nbr_arrays()
+    h_arr = graph.dist_array(goal)
+    HW = graph.H * graph.W
+    mu = 1.0 - lam
+    if use_dev:
+        mode = 2 if deviation == "subset" else 1
+        rows = dev.rows_array()
+        cells = np.arange(HW)
+        xr = cells // graph.W - dev.g0
+        xc = cells % graph.W - dev.g1
+        m2k = float(2 * dev.m - dev.k)
+        base = list(dev.base) + [dev.base[-1]] * max(0, max_t + 2 - len(dev.base))
+        cum = np.concatenate([[0.0], np.cumsum(np.asarray(base, dtype=np.float64))])
+    else:
+        mode = 0
+        rows = np.zeros((1, 8))
+        xr = xc = np.zeros(1, dtype=np.int64)
+        m2k = 0.0
+        cum = np.zeros(max_t + 3)
+    best, parent, touched = res.buffers(max_t)
+    out = astar_kernel(
+        start,
+        goal,
+        h_arr,
+        nbr,
+        nnbr,
+        res.occ,
+        res.came,
+        res.goal_arr,
+        res.free_after(goal),
+        float(lam),
+        float(mu),
+        mode,
+        rows,
+        cum,
+        xr,
+        xc,
+        max_t,
+        m2k,
+        best,
+        parent,
+        touched,
+    )
+    return out.tolist() if len(out) else None

@@ -111,6 +111,26 @@ class GridGraph:
         self.moves = moves
         self._dist: dict[int, list[int]] = {}
 
+    def nbr_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """``nbrs`` as a padded ``[HW, 5]`` int64 array and the counts ``[HW]`` (cached)."""
+        if getattr(self, "_nbr_arrays", None) is None:
+            n = self.H * self.W
+            nbr = np.zeros((n, 5), dtype=np.int64)
+            cnt = np.zeros(n, dtype=np.int64)
+            for v, out in enumerate(self.nbrs):
+                nbr[v, : len(out)] = out
+                cnt[v] = len(out)
+            self._nbr_arrays = (nbr, cnt)
+        return self._nbr_arrays
+
+    def dist_array(self, goal: int) -> np.ndarray:
+        """:meth:`dist` as an int64 array (cached)."""
+        cache = self.__dict__.setdefault("_dist_arr", {})
+        a = cache.get(goal)
+        if a is None:
+            a = cache[goal] = np.asarray(self.dist(goal), dtype=np.int64)
+        return a
+
     def cell(self, r: int, c: int) -> int:
         return int(r) * self.W + int(c)
 

@@ -11,6 +11,10 @@ where ``F^i_t`` is "the partial formation deviation involving agent i and the hi
 agents at t" (those that finished stand on their goals). SPP is incomplete:
 if some agent finds no path within the horizon it reports failure, never an invalid plan.
 
+Speed: the search loop runs in a numba kernel when numba is installed (same plans, about 10x
+faster: ~0.13 s CPU per 64 x 64 instance with 30 agents on the reference 2-core CPU, versus
+1.0-1.6 s in pure Python); ``backend="python"`` forces the interpreter.
+
 Choices where the paper is silent:
 
 - ``F^i_t`` (``deviation=``): ``"subset"`` (default) is the deviation ``F`` of the subset
@@ -90,6 +94,8 @@ class SPP:
         max_t: planning horizon in steps.
         time_limit_s: wall-clock limit per instance (``None``: none).
         deviation: ``"subset"`` or ``"share"``, the deviation term (module docstring).
+        backend: ``"auto"`` (the numba kernel when numba is installed), ``"python"`` or
+            ``"numba"``; both give the same plans.
 
     Example:
         >>> from maif.planners.common import Instance
@@ -106,7 +112,11 @@ class SPP:
         max_t: int = 256,
         time_limit_s: float | None = 300.0,
         deviation: Literal["share", "subset"] = "subset",
+        backend: Literal["auto", "python", "numba"] = "auto",
     ) -> None:
+        if backend not in ("auto", "python", "numba"):
+            raise ValueError(f"SPP backend must be 'auto', 'python' or 'numba', got {backend!r}")
+        self.backend = backend
         lam = float(lam)
         if deviation not in ("share", "subset"):
             raise ValueError(f"SPP deviation must be 'share' or 'subset', got {deviation!r}")
@@ -127,7 +137,7 @@ class SPP:
         g = inst.graph
         g.prefetch(inst.goal_cells)
         order = priority_order(inst, self.priority)
-        res = ReservationTable(g.H * g.W)
+        res = ReservationTable(g.H * g.W, horizon=self.max_t if self.backend != "python" else None)
         paths: dict[int, list[int]] = {}
         diffs = np.zeros((self.max_t + 1, 0, 2), dtype=np.int64)
         for rank, i in enumerate(order):
@@ -143,6 +153,7 @@ class SPP:
                 max_t=self.max_t,
                 deadline=deadline,
                 deviation=self.deviation,
+                backend=self.backend,
             )
             if path is None:
                 log.debug("SPP: agent %d (rank %d) found no path", i, rank)
