@@ -96,12 +96,9 @@ def _check_cells(name: str, cells: torch.Tensor, grid: torch.Tensor) -> None:
 
 def _check_reachable(name: str, grid: torch.Tensor, starts: torch.Tensor, goals: torch.Tensor):
     # imported here: maif.envs imports this module, and the BFS lives in maif.envs
-    from maif.envs.bfs import distance_maps
+    from maif.envs.bitbfs import reachable
 
-    dist = distance_maps(grid, goals)  # [N, M, H, W]
-    N, M = starts.shape[:2]
-    d = dist[torch.arange(N)[:, None], torch.arange(M)[None, :], starts[..., 0], starts[..., 1]]
-    bad = d < 0
+    bad = ~reachable(grid, goals, starts)
     if bad.any():
         n, i = bad.nonzero()[0].tolist()
         raise ValueError(

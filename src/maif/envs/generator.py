@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import torch
 from tensordict import TensorDict
 
-from maif.envs.bfs import distance_maps
+from maif.envs.bitbfs import reachable
 
 __all__ = ["InstanceGenerator"]
 
@@ -167,15 +167,10 @@ class InstanceGenerator:
         grid = self._obstacles(top_left | bottom_right, inside, count)
         todo = torch.arange(n)
         for _ in range(self.max_resamples):
-            dist = distance_maps(grid[todo], goals[todo])
-            k = len(todo)
-            d = dist[
-                torch.arange(k)[:, None],
-                torch.arange(M)[None],
-                starts[todo, :, 0],
-                starts[todo, :, 1],
-            ]
-            todo = todo[(d < 0).any(1)]
+            # the corner squares are obstacle-free (4-connected), so one start reaching one
+            # goal means every start reaches every goal
+            ok = reachable(grid[todo], goals[todo, :1], starts[todo, :1])[:, 0]
+            todo = todo[~ok]
             if len(todo) == 0:
                 break
             logger.debug("resampling %d maps with an unreachable goal", len(todo))

@@ -24,7 +24,6 @@ from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
 from maif.data.instances import load_instances, validate_instances
-from maif.envs.bfs import distance_maps
 from maif.envs.dynamics import WAIT, resolve_moves
 from maif.envs.generator import InstanceGenerator
 from maif.envs.observation import (
@@ -228,8 +227,7 @@ class MAiFEnv(EnvBase):
             self.switch_step[envs] = _NO_SWITCH
         self.step_count[envs] = 0
         self._mean_action[envs] = 0.0
-        dist = distance_maps(inst["grid"], inst["goals"])
-        self._static[envs] = static_layers(inst["grid"], dist, p)
+        self._static[envs] = static_layers(inst["grid"], inst["goals"], p)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         B = self.batch_size[0]
@@ -314,8 +312,7 @@ class MAiFEnv(EnvBase):
         if now.numel() == 0:
             return
         self.goal[now] = self.goals_switch[now]
-        dist = distance_maps(self.grid[now], self.goal[now])
-        self._static[now] = static_layers(self.grid[now], dist, self._pad)
+        self._static[now] = static_layers(self.grid[now], self.goal[now], self._pad)
 
     # ------------------------------------------------------------------ observation
     def _observe(self, shares: torch.Tensor | None = None) -> TensorDictBase:

@@ -2,8 +2,8 @@
 
 The field of view of every agent is cut out of two padded maps with one ``gather`` each: a
 per-agent static ``uint8`` map packing the four direction channels and the obstacles as bits
-(built at reset from the BFS distance maps), and a per-env occupancy map of the agents, rebuilt
-each step.
+(built at reset by the bit-packed BFS of :mod:`maif.envs.bitbfs`), and a per-env occupancy
+map of the agents, rebuilt each step.
 
 Example:
     >>> import torch
@@ -18,7 +18,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from maif.envs.bfs import direction_maps
+from maif.envs.bitbfs import direction_bits
 
 __all__ = [
     "NUM_CHANNELS",
@@ -33,20 +33,19 @@ NUM_CHANNELS = 6
 _OBSTACLE_BIT = 4
 
 
-def static_layers(grid: torch.Tensor, dist: torch.Tensor, pad: int) -> torch.Tensor:
+def static_layers(grid: torch.Tensor, goals: torch.Tensor, pad: int) -> torch.Tensor:
     """Per-agent static map ``uint8 [B, M, H + 2 pad, W + 2 pad]`` packed as bits.
 
-    Bits 0-3: the direction channels (up, down, left, right) of the agent's goal distance map;
-    bit 4: obstacle. Outside the map every cell is an obstacle with no direction. Computed
-    once per reset (and at a formation switch), so a step only gathers windows from it.
+    Bits 0-3: the direction channels (up, down, left, right) of the agent's goal BFS; bit 4:
+    obstacle. Outside the map every cell is an obstacle with no direction. Computed once per
+    reset (and at a formation switch) by the bit-packed BFS, so a step only gathers windows.
 
     Args:
         grid: ``[B, H, W]`` bool obstacles.
-        dist: ``[B, M, H, W]`` distance maps of the agents' goals.
+        goals: ``[B, M, 2]`` goal cells.
         pad: padding, ``fov // 2``.
     """
-    dirs = direction_maps(dist).to(torch.uint8)  # [B, M, 4, H, W]
-    bits = dirs[:, :, 0] | (dirs[:, :, 1] << 1) | (dirs[:, :, 2] << 2) | (dirs[:, :, 3] << 3)
+    bits = direction_bits(grid, goals)
     bits |= (grid.to(torch.uint8) << _OBSTACLE_BIT)[:, None]
     return F.pad(bits, (pad, pad, pad, pad), value=1 << _OBSTACLE_BIT)
 
