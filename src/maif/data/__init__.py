@@ -9,4 +9,15 @@ from maif.data.instances import (
     validate_instances,
 )
 
-__all__ = ["load_instances", "make_instance_set", "save_instances", "validate_instances"]
+__all__ = [
+    "TransitionWriter",
+    "load_instances",
+    "load_movingai",
+    "load_transitions",
+    "make_instance_set",
+    "prefill_buffer",
+    "read_map",
+    "read_scen",
+    "save_instances",
+    "validate_instances",
+]
