@@ -6,11 +6,9 @@ from maif.envs.bfs import direction_maps, distance_maps
 from maif.envs.dynamics import ACTION_DELTAS, resolve_moves
 from maif.envs.generator import InstanceGenerator
 from maif.envs.grid import instances_from_maps, parse_actions, parse_map, render_map
-
-# last: these import the env (and registering the Gymnasium id needs it)
-from maif.envs.gym_view import MAiFGymEnv, register_envs  # noqa: E402  (registers maif/MAiF-v0)
+from maif.envs.gym_view import MAiFGymEnv, register_envs  # importing registers maif/MAiF-v0
 from maif.envs.maif_env import MAiFEnv
-from maif.envs.render import render_env, render_frame, rollout_frames  # noqa: E402
+from maif.envs.render import render_env, render_frame, rollout_frames
 from maif.envs.transforms import PreferenceTransform
 
 __all__ = [
