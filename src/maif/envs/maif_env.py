@@ -31,7 +31,7 @@ from maif.envs.observation import (
     field_of_view,
     mean_actions,
     occupancy,
-    relative_positions,
+    offsets,
     static_layers,
 )
 from maif.metrics import formation_shares
@@ -182,6 +182,8 @@ class MAiFEnv(EnvBase):
             B, M, self.H + 2 * p, self.W + 2 * p, dtype=torch.uint8, device=dev
         )
         self._mean_action = torch.zeros(B, M, 5, dtype=torch.float32, device=dev)
+        self._goal_offsets = torch.zeros(B, M, M, 2, dtype=torch.float32, device=dev)
+        self._pos_offsets = torch.zeros(B, M, M, 2, dtype=torch.float32, device=dev)
         #: index of the instance each env plays (instance-set mode; -1 when sampled)
         self.instance_index = torch.full((B,), -1, dtype=torch.int64, device=dev)
 
@@ -228,6 +230,7 @@ class MAiFEnv(EnvBase):
         self.step_count[envs] = 0
         self._mean_action[envs] = 0.0
         self._static[envs] = static_layers(inst["grid"], inst["goals"], p)
+        self._goal_offsets[envs] = offsets(inst["goals"])
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         B = self.batch_size[0]
@@ -280,7 +283,8 @@ class MAiFEnv(EnvBase):
         if self.dynamic:
             self._maybe_switch()
         onehot = torch.nn.functional.one_hot(a, 5).to(torch.float32)
-        self._mean_action = mean_actions(new, onehot, self.fov)
+        self._pos_offsets = offsets(new)
+        self._mean_action = mean_actions(self._pos_offsets, onehot, self.fov)
 
         on_goal = (new == self.goal).all(-1)  # [B, M]
         all_on_goal = on_goal.all(-1, keepdim=True)  # [B, 1]
@@ -313,18 +317,20 @@ class MAiFEnv(EnvBase):
             return
         self.goal[now] = self.goals_switch[now]
         self._static[now] = static_layers(self.grid[now], self.goal[now], self._pad)
+        self._goal_offsets[now] = offsets(self.goal[now])
 
     # ------------------------------------------------------------------ observation
     def _observe(self, shares: torch.Tensor | None = None) -> TensorDictBase:
         B, M = self.batch_size[0], self.num_agents
         occ = occupancy(self.position, (self.H, self.W), self._pad)
         obs = field_of_view(self._static, occ, self.position, self.fov)
-        if shares is None:
+        if shares is None:  # at reset
             shares = formation_shares(self.position, self.goal)
+            self._pos_offsets = offsets(self.position)
         agents = TensorDict(
             {
                 "observation": obs,
-                "relative_position": relative_positions(self.position, self.goal),
+                "relative_position": torch.cat([self._pos_offsets, self._goal_offsets], -1),
                 "mean_action": self._mean_action.clone(),
                 "position": self.position.clone(),
                 "goal": self.goal.clone(),

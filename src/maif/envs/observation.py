@@ -27,6 +27,7 @@ __all__ = [
     "field_of_view",
     "relative_positions",
     "mean_actions",
+    "offsets",
 ]
 
 NUM_CHANNELS = 6
@@ -81,31 +82,48 @@ def field_of_view(
     idx = idx.view(B, M, fov * fov)
     sw = static.reshape(B, M, -1).gather(2, idx).view(B, M, 1, fov, fov)
     aw = occ.view(B, -1).gather(1, idx.view(B, -1)).view(B, M, fov, fov)
-    shifts = torch.tensor([_OBSTACLE_BIT, 0, 1, 2, 3], dtype=torch.uint8, device=pos.device)
     out = torch.empty(B, M, NUM_CHANNELS, fov, fov, dtype=torch.uint8, device=pos.device)
-    out[:, :, 1:] = (sw >> shifts.view(1, 1, 5, 1, 1)) & 1
+    torch.bitwise_right_shift(sw, _shifts(pos.device), out=out[:, :, 1:])
+    out[:, :, 1:] &= 1
     out[:, :, 0] = aw
     c = fov // 2
     out[:, :, 0, c, c] = 0
     return out
 
 
+_SHIFTS: dict[torch.device, torch.Tensor] = {}
+
+
+def _shifts(device: torch.device) -> torch.Tensor:
+    """Bit of channels 1..5 (obstacle, up, down, left, right) in the static map."""
+    if device not in _SHIFTS:
+        bits = [_OBSTACLE_BIT, 0, 1, 2, 3]
+        _SHIFTS[device] = torch.tensor(bits, dtype=torch.uint8, device=device).view(1, 1, 5, 1, 1)
+    return _SHIFTS[device]
+
+
+def offsets(x: torch.Tensor) -> torch.Tensor:
+    """Pairwise ``x^m - x^i`` at ``[b, i, m]``: ``[B, M, 2] -> [B, M, M, 2]`` float32."""
+    x = x.to(torch.float32)
+    return x[:, None, :, :] - x[:, :, None, :]
+
+
 def relative_positions(pos: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
     """The message ``[B, M, M, 4]`` float32: ``(p^m - p^i, g^m - g^i)`` at ``[b, i, m]``."""
-    p = pos[:, None, :, :] - pos[:, :, None, :]
-    g = goals[:, None, :, :] - goals[:, :, None, :]
-    return torch.cat([p, g], dim=-1).to(torch.float32)
+    return torch.cat([offsets(pos), offsets(goals)], dim=-1)
 
 
-def mean_actions(pos: torch.Tensor, action_onehot: torch.Tensor, fov: int) -> torch.Tensor:
+def mean_actions(pos_offsets: torch.Tensor, action_onehot: torch.Tensor, fov: int) -> torch.Tensor:
     """Mean one-hot action ``[B, M, 5]`` of the other agents inside each agent's field of view.
 
     Zeros for an agent with no neighbour.
+
+    Args:
+        pos_offsets: ``[B, M, M, 2]`` position offsets (:func:`offsets` of the positions).
+        action_onehot: ``[B, M, 5]`` the actions just taken.
+        fov: the field of view.
     """
-    r = fov // 2
-    d = (pos[:, None, :, :] - pos[:, :, None, :]).abs().amax(-1)  # [B, M, M] Chebyshev
-    nb = d <= r
-    nb.diagonal(dim1=1, dim2=2).fill_(False)
-    nbf = nb.to(torch.float32)
-    count = nbf.sum(-1, keepdim=True).clamp(min=1.0)
-    return torch.bmm(nbf, action_onehot.to(torch.float32)) / count
+    nb = (pos_offsets.abs().amax(-1) <= fov // 2).to(torch.float32)  # [B, M, M] Chebyshev
+    nb.diagonal(dim1=1, dim2=2).zero_()
+    count = nb.sum(-1, keepdim=True).clamp_(min=1.0)
+    return torch.bmm(nb, action_onehot).div_(count)
