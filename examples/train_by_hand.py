@@ -20,6 +20,7 @@ from maif.objectives import EnvelopeMeanFieldLoss, HomotopySchedule
 
 p = argparse.ArgumentParser()
 p.add_argument("--frames", type=int, default=20_000)
+p.add_argument("--warmup", type=int, default=512, help="transitions before the first update")
 p.add_argument("--seed", type=int, default=0)
 args = p.parse_args()
 logging.basicConfig(level=logging.INFO)
@@ -57,7 +58,7 @@ buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(20_000), batch_size=32
 
 for i, batch in enumerate(collector):
     buffer.extend(batch.reshape(-1).select(*loss.in_keys, strict=False))
-    if len(buffer) < 512:
+    if len(buffer) < args.warmup:
         continue
     for _ in range(4):
         out = loss(buffer.sample())

@@ -14,11 +14,11 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "train_by_hand.py"
 @pytest.mark.slow
 def test_train_by_hand_example_runs():
     out = subprocess.run(
-        [sys.executable, str(EXAMPLE), "--frames", "768"],
+        [sys.executable, str(EXAMPLE), "--frames", "384", "--warmup", "128"],
         capture_output=True,
         text=True,
         timeout=300,
         check=False,
     )
     assert out.returncode == 0, out.stderr[-2000:]
-    assert "frames 768" in out.stderr
+    assert "frames 384" in out.stderr

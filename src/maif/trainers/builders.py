@@ -8,7 +8,7 @@ Example:
     >>> from maif.trainers.builders import make_loss, make_value_network
     >>> cfg = TrainConfig()
     >>> loss = make_loss(make_value_network(cfg.model, cfg.env.fov), cfg.loss)
-    >>> loss.gamma
+    >>> round(loss.gamma, 4)
     0.95
 """
 

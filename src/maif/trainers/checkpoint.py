@@ -10,7 +10,7 @@ Example:
     >>> import tempfile, pathlib
     >>> from maif.trainers.checkpoint import read_checkpoint, write_checkpoint
     >>> path = pathlib.Path(tempfile.mkdtemp()) / "last.pt"
-    >>> write_checkpoint({"config": {}, "counters": {"iteration": 3}}, path)
+    >>> _ = write_checkpoint({"config": {}, "counters": {"iteration": 3}}, path)
     >>> read_checkpoint(path)["counters"]["iteration"]
     3
 """
