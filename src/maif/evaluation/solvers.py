@@ -91,6 +91,12 @@ BUILTIN_SOLVERS: dict[str, SolverSpec] = {
         ("epsilon", "time_limit_s", "max_agents"),
         "joint-state A* with focal search (epsilon >= 1; few agents)",
     ),
+    "mfceq": SolverSpec(
+        "mfceq",
+        "maif.trainers.solver:MFCEQSolver",
+        ("checkpoint", "preference", "max_steps", "batch_size", "device", "time_limit_s"),
+        "the learned MFC-EQ policy, greedy at preference lam (solver.preference in [0, 1])",
+    ),
 }
 
 _REGISTRY: dict[str, SolverSpec] = dict(BUILTIN_SOLVERS)
