@@ -14,6 +14,7 @@ import torch
 
 pytest.importorskip("mo_gymnasium")
 
+MAX_GAP = 1.0
 BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "deep_sea_treasure.py"
 
 
@@ -27,27 +28,23 @@ def _load_benchmark():
 
 @pytest.mark.slow
 @pytest.mark.filterwarnings("ignore")
-def test_dst_recovers_part_of_the_ccs():
+def test_dst_recovers_the_ccs():
+    """3,000 steps of the benchmark's default recipe (seed 0, one thread): most of the CCS.
+
+    Deterministic: torch, numpy and the envs are seeded and the run uses one thread.
+    """
     dst = _load_benchmark()
     n = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        cfg = dst.Config(
-            steps=1500,
-            warmup=300,
-            lr=1e-3,
-            batch_size=64,
-            tau=0.01,
-            eps_end=0.05,
-            eval_points=11,
-            seed=0,
-        )
+        cfg = dst.Config(steps=3000, homotopy_steps=1500, seed=0)
         value_net, _ = dst.train(cfg)
         res = dst.evaluate(value_net, cfg)
     finally:
         torch.set_num_threads(n)
-    assert res["num_ccs"] == 10
-    # the extremes (0.7 at one step, 23.7 at 19 steps) and some middle points
+    assert res["num_ccs"] == 10 and res["num_reachable_on_grid"] == 10
+    # the extremes (0.7 at one step, 23.7 at 19 steps) and most of the middle
     assert res["found"][0] and res["found"][-1]
-    assert res["num_found"] >= 3
-    assert res["mean_utility_gap"] < 0.5 * abs(res["mean_optimal_utility"]) + 2.0
+    assert res["num_found"] >= 8
+    # mean optimal utility over the 101 preferences is 5.56; a looping policy costs ~60
+    assert res["mean_utility_gap"] < MAX_GAP
