@@ -137,7 +137,9 @@ def make_loss(value_network, loss: LossConfig) -> EnvelopeMeanFieldLoss:
 
 def make_homotopy(loss_module: EnvelopeMeanFieldLoss, loss: LossConfig) -> HomotopySchedule:
     """The ``zeta: 0 -> 1`` schedule, stepped once per update."""
-    return HomotopySchedule(loss_module, loss.homotopy_updates, kind=loss.homotopy_kind)
+    return HomotopySchedule(
+        loss_module, loss.homotopy_updates, end=loss.homotopy_end, kind=loss.homotopy_kind
+    )
 
 
 def make_target_updater(loss_module: EnvelopeMeanFieldLoss, loss: LossConfig) -> SoftUpdate:

@@ -91,6 +91,7 @@ class LossConfig:
     double_q: bool = True  # choose with the online net, evaluate with the target
     homotopy_updates: int = 20_000  # updates for zeta to go 0 -> 1
     homotopy_kind: str = "linear"  # linear | exponential | cosine
+    homotopy_end: float = 1.0  # final zeta (paper: 1; DST evidence is stabler at 0.5)
     target_tau: float = 0.005  # SoftUpdate: target <- tau * online + (1 - tau) * target
 
 
