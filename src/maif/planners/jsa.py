@@ -113,7 +113,8 @@ class JSA:
     Args:
         epsilon: focal bound factor, ``>= 1``.
         time_limit_s: wall-clock limit per instance (``None``: none).
-        max_agents: refuse instances with more agents (the joint space explodes).
+        max_agents: refuse instances with more agents (default 4: the joint space explodes;
+            the paper runs JSA* with fewer than 5).
 
     Example:
         >>> from maif.planners.common import Instance
@@ -124,7 +125,7 @@ class JSA:
     name = "jsa"
 
     def __init__(
-        self, epsilon: float = 1.0, time_limit_s: float | None = 300.0, max_agents: int = 6
+        self, epsilon: float = 1.0, time_limit_s: float | None = 300.0, max_agents: int = 4
     ) -> None:
         epsilon = float(epsilon)
         if not epsilon >= 1.0:

@@ -24,9 +24,10 @@ Choices where the paper is silent:
   interval is unbounded below on one side, e.g. the second agent pays nothing whenever it is
   behind the first in both coordinates. Measured on the 20 x 20, f = 3, M = 3 setting at
   lam = 0.1 (50 instances), "share" gives an 8 % longer makespan and 2.2x the F_avg of
-  "subset"; on the paper's large settings both give about the same numbers. The deviation part of the f-value
-  gets the admissible heuristic ``sum`` of the higher-priority agents' own deviation over the
-  at least ``dist(v, g)`` remaining steps (adding an agent never lowers the L1 spread).
+  "subset"; on the paper's large settings both give about the same numbers. The deviation
+  part of the f-value gets an admissible heuristic: the higher-priority agents' own deviation
+  summed over the at least ``dist(v, g)`` remaining steps (adding an agent never lowers the
+  L1 spread).
 - ``dist`` is the BFS distance (exact, still admissible) rather than the Manhattan distance;
   both give the same optimal cost per agent, BFS expands far fewer nodes around obstacles.
 - Default priority: the longest BFS distance to the goal first, ties by agent index
