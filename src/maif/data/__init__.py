@@ -10,6 +10,12 @@ from maif.data.instances import (
 )
 
 __all__ = [
+    "METRIC_COLUMNS",
+    "load_solutions",
+    "make_solution_set",
+    "save_solutions",
+    "summarize",
+    "validate_solution_set",
     "TransitionWriter",
     "load_instances",
     "load_movingai",
