@@ -224,3 +224,17 @@ def test_bad_config_overrides(tmp_path):
         load_config(["optim.lr=fast"])
     with pytest.raises(ValueError, match="key=value"):
         load_config(["optim.lr"])
+
+
+def test_replay_buffer_travels_with_the_checkpoint(tmp_path):
+    cfg = smoke(tmp_path / "a", "collector.total_frames=128", "eval.every=0",
+                "buffer.checkpoint=true")
+    trainer = MFCEQTrainer(cfg).train()
+    n = len(trainer.replay_buffer)
+    assert n == 128 and (tmp_path / "a" / "checkpoints" / "last.pt.buffer").is_dir()
+    other = MFCEQTrainer(smoke(tmp_path / "b", "eval.every=0", "buffer.checkpoint=true"))
+    other.load(trainer.checkpoint_path)
+    assert len(other.replay_buffer) == n
+    a = trainer.replay_buffer.storage[:n]["agents", "observation"]
+    b = other.replay_buffer.storage[:n]["agents", "observation"]
+    assert torch.equal(a, b)
