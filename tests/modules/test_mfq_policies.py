@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import pytest
 import torch
 from tensordict import TensorDict
@@ -21,10 +18,7 @@ from maif.modules import (
     make_mfq_value_network,
 )
 from maif.objectives import EnvelopeMeanFieldLoss
-
-# helper modules next to this file (pytest runs with --import-mode=importlib)
-sys.path.insert(0, str(Path(__file__).parent))
-from mock_env import MockMAiFEnv  # noqa: E402
+from tests.modules.mock_env import MockMAiFEnv
 
 pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
 

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import sys
-from pathlib import Path
 
 import pytest
 import torch
@@ -19,10 +17,7 @@ from maif.objectives import (
     TeamMean,
     TeamSum,
 )
-
-# helper modules next to this file (pytest runs with --import-mode=importlib)
-sys.path.insert(0, str(Path(__file__).parent))
-from mock_batch import make_transitions  # noqa: E402
+from tests.objectives.mock_batch import make_transitions
 
 pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
 

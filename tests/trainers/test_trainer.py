@@ -227,8 +227,9 @@ def test_bad_config_overrides(tmp_path):
 
 
 def test_replay_buffer_travels_with_the_checkpoint(tmp_path):
-    cfg = smoke(tmp_path / "a", "collector.total_frames=128", "eval.every=0",
-                "buffer.checkpoint=true")
+    cfg = smoke(
+        tmp_path / "a", "collector.total_frames=128", "eval.every=0", "buffer.checkpoint=true"
+    )
     trainer = MFCEQTrainer(cfg).train()
     n = len(trainer.replay_buffer)
     assert n == 128 and (tmp_path / "a" / "checkpoints" / "last.pt.buffer").is_dir()

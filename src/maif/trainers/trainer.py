@@ -23,6 +23,7 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDictBase
+from torchrl.collectors import Collector
 from tqdm.auto import tqdm
 
 from maif.data.trajectories import TransitionWriter, prefill_buffer
@@ -139,6 +140,13 @@ class MFCEQTrainer:
             self.cfg.env, self.cfg.collector, policy, map_size, num_agents, seed, total_frames
         )
 
+    def _sync_weights(self, collector) -> None:
+        """Push the learner's policy (weights and exploration buffers) to the collectors."""
+        if isinstance(collector, Collector):
+            collector.update_policy_weights_()  # in-process: the policy object is shared
+        else:
+            collector.update_policy_weights_(self.policy)  # worker processes / Ray actors
+
     def _transition_keys(self) -> list:
         return list(dict.fromkeys([*self.loss.in_keys, ("next", "truncated")]))
 
@@ -209,7 +217,7 @@ class MFCEQTrainer:
         if len(self.replay_buffer) >= self.cfg.collector.init_random_frames:
             stats = self._update()
         explore = self._step_exploration(batch.numel())
-        collector.update_policy_weights_()
+        self._sync_weights(collector)
         timers["update"] = time.perf_counter() - t0
         self.iteration += 1
         level_map, level_agents = self.curriculum.current
@@ -267,6 +275,7 @@ class MFCEQTrainer:
                     self.policy, map_size, num_agents, seed, remaining
                 )
                 try:
+                    self._sync_weights(collector)
                     t = time.perf_counter()
                     for batch in collector:
                         timers = {"collect": time.perf_counter() - t}
