@@ -14,7 +14,20 @@ from maif.envs import MAiFEnv, instances_from_maps, parse_actions, parse_map, re
 MOVE, HIT, GOAL = -0.075, -0.5, 3.0
 
 
+BACKEND = "torch"
+
+
+@pytest.fixture(autouse=True, params=["torch", "numba"])
+def backend(request):
+    """Every golden test runs on both step backends (``make_env`` reads ``BACKEND``)."""
+    global BACKEND
+    BACKEND = request.param
+    yield request.param
+    BACKEND = "torch"
+
+
 def make_env(*maps: str, **kwargs) -> MAiFEnv:
+    kwargs.setdefault("backend", BACKEND)
     return MAiFEnv(instances=instances_from_maps(*maps), batch_size=[len(maps)], **kwargs)
 
 
@@ -227,7 +240,7 @@ def test_truncation_at_max_steps():
 
 def test_partial_reset_takes_the_next_instance():
     maps = ["aA..", ".aA.", "..aA"]
-    env = MAiFEnv(instances=instances_from_maps(*maps), batch_size=[2])
+    env = MAiFEnv(instances=instances_from_maps(*maps), batch_size=[2], backend=BACKEND)
     td = env.reset()
     assert env.instance_index.tolist() == [0, 1]
     td.set(("agents", "action"), parse_actions("R", "W"))
@@ -253,7 +266,7 @@ def test_dynamic_switch_changes_goals_rewards_and_termination():
         """
     )
     inst = instances_from_maps("aA...\n.....", goals_switch=torch.tensor([[[1, 4]]]), switch_step=2)
-    env = MAiFEnv(instances=inst, batch_size=[1])
+    env = MAiFEnv(instances=inst, batch_size=[1], backend=BACKEND)
     assert m["goals"].tolist() == [[0, 1]]
     out1, out2, out3, out4 = run(env, "R", "W", "R", "D")
     # on its first goal at t=1, but the switch is pending: not terminated, no +3
@@ -341,7 +354,10 @@ def test_mean_action_averages_neighbours():
 
 
 @pytest.mark.parametrize("device", ["cpu"] + (["cuda"] if torch.cuda.is_available() else []))
-def test_device(device):
+def test_device(device, backend):
+    if device != "cpu" and backend == "numba":
+        pytest.skip("the numba backend is CPU only")
     env = make_env("ab..\n...B\n..A.", device=device)
+    assert env._numba == (backend == "numba")
     (out,) = run(env, "DR")
     assert out["agents", "position"].device.type == device

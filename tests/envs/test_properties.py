@@ -86,3 +86,33 @@ def test_deviation_properties(p, data):
     )
     assert F == best
     assert formation_shares(p_t, g_t).shape == (M,)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.integers(8, 14),
+    st.integers(2, 3),
+    st.integers(1, 9),
+    st.integers(1, 4),
+    st.booleans(),
+    st.integers(0, 10_000),
+)
+def test_numba_and_torch_backends_give_identical_episodes(L, f, M, B, dynamic, seed):
+    from maif.envs import InstanceGenerator, MAiFEnv
+
+    M = min(M, f * f)
+
+    def env(backend):
+        gen = InstanceGenerator(L, f, M, density=0.2, dynamic=dynamic, switch_step=3, seed=seed)
+        return MAiFEnv(generator=gen, batch_size=[B], max_steps=12, backend=backend, fov=5)
+
+    e1, e2 = env("torch"), env("numba")
+    t1, t2 = e1.reset(), e2.reset()
+    assert (t1 == t2).all()
+    g = torch.Generator().manual_seed(seed)
+    for _ in range(20):
+        a = torch.nn.functional.one_hot(torch.randint(0, 5, (B, M), generator=g), 5).bool()
+        t1.set(("agents", "action"), a)
+        t2.set(("agents", "action"), a.clone())
+        (s1, t1), (s2, t2) = e1.step_and_maybe_reset(t1), e2.step_and_maybe_reset(t2)
+        assert (s1 == s2).all()

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
+from typing import Literal
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -35,6 +36,11 @@ from maif.envs.observation import (
     static_layers,
 )
 from maif.metrics import formation_shares
+
+try:  # compiled CPU step (optional dependency numba: the "fast" / "dev" extras)
+    from maif.envs._numba_step import observe_kernel, resolve_kernel, reward_kernel
+except ImportError:  # pragma: no cover - exercised where numba is missing
+    observe_kernel = resolve_kernel = reward_kernel = None
 
 __all__ = ["MAiFEnv", "REWARD_MOVE", "REWARD_COLLISION", "REWARD_GOAL", "REWARD_STAY_ON_GOAL"]
 
@@ -61,6 +67,9 @@ class MAiFEnv(EnvBase):
         max_steps: truncation horizon (default 256).
         device: where the state and the tensordicts live.
         seed: optional seed (see :meth:`set_seed`).
+        backend: ``"torch"`` (vectorised tensor code, any device), ``"numba"`` (compiled CPU
+            kernels, several times faster) or ``"auto"`` (numba on CPU when installed). Both
+            give identical episodes.
 
     Example:
         >>> from maif.envs import InstanceGenerator, MAiFEnv
@@ -83,6 +92,7 @@ class MAiFEnv(EnvBase):
         max_steps: int = 256,
         device: torch.device | str = "cpu",
         seed: int | None = None,
+        backend: Literal["auto", "torch", "numba"] = "auto",
     ) -> None:
         if isinstance(batch_size, int):
             batch_size = [batch_size]
@@ -95,7 +105,18 @@ class MAiFEnv(EnvBase):
             raise ValueError(f"field of view must be an odd int >= 3, got {fov!r}")
         if max_steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        if backend not in ("auto", "torch", "numba"):
+            raise ValueError(f"backend must be 'auto', 'torch' or 'numba', got {backend!r}")
         super().__init__(device=device, batch_size=batch_size)
+        cpu = self.device.type == "cpu"
+        if backend == "numba" and (not cpu or resolve_kernel is None):
+            raise ValueError(
+                "backend='numba' needs a CPU env and numba installed (pip install 'maif[fast]')"
+            )
+        #: whether steps run the compiled kernels (CPU) or the tensor code (any device)
+        self._numba = backend == "numba" or (
+            backend == "auto" and cpu and resolve_kernel is not None
+        )
         self.fov = fov
         self.max_steps = int(max_steps)
         self._pad = fov // 2
@@ -181,9 +202,9 @@ class MAiFEnv(EnvBase):
         self._static = torch.zeros(
             B, M, self.H + 2 * p, self.W + 2 * p, dtype=torch.uint8, device=dev
         )
-        self._mean_action = torch.zeros(B, M, 5, dtype=torch.float32, device=dev)
+        #: actions of the last step, -1 after a reset (no mean action yet)
+        self._last_action = torch.full((B, M), -1, dtype=torch.int64, device=dev)
         self._goal_offsets = torch.zeros(B, M, M, 2, dtype=torch.float32, device=dev)
-        self._pos_offsets = torch.zeros(B, M, M, 2, dtype=torch.float32, device=dev)
         #: index of the instance each env plays (instance-set mode; -1 when sampled)
         self.instance_index = torch.full((B,), -1, dtype=torch.int64, device=dev)
 
@@ -228,7 +249,7 @@ class MAiFEnv(EnvBase):
         else:
             self.switch_step[envs] = _NO_SWITCH
         self.step_count[envs] = 0
-        self._mean_action[envs] = 0.0
+        self._last_action[envs] = -1
         self._static[envs] = static_layers(inst["grid"], inst["goals"], p)
         self._goal_offsets[envs] = offsets(inst["goals"])
 
@@ -276,30 +297,51 @@ class MAiFEnv(EnvBase):
         return action.to(torch.int64).argmax(-1)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        a = self._action_index(tensordict)
-        new, collided = resolve_moves(self.grid, self.position, a)
+        if self._numba:
+            a, new, collided = self._resolve_numba(tensordict)
+        else:
+            a = self._action_index(tensordict)
+            new, collided = resolve_moves(self.grid, self.position, a)
         self.position = new
+        self._last_action = a
         self.step_count += 1
         if self.dynamic:
             self._maybe_switch()
-        onehot = torch.nn.functional.one_hot(a, 5).to(torch.float32)
-        self._pos_offsets = offsets(new)
-        self._mean_action = mean_actions(self._pos_offsets, onehot, self.fov)
-
-        on_goal = (new == self.goal).all(-1)  # [B, M]
-        all_on_goal = on_goal.all(-1, keepdim=True)  # [B, 1]
-        c = torch.full(on_goal.shape, REWARD_MOVE, device=self.device)
-        c = c.masked_fill((a == WAIT) & on_goal, REWARD_STAY_ON_GOAL)
-        c = c.masked_fill(collided, REWARD_COLLISION)
-        c = torch.where(all_on_goal, torch.full_like(c, REWARD_GOAL), c)
-        shares = formation_shares(new, self.goal)
-        reward = torch.stack([c, -shares], dim=-1)
+        if self._numba:
+            B, M = self.batch_size[0], self.num_agents
+            reward = torch.empty(B, M, 2)
+            deviation = torch.empty(B, 1)
+            all_on_goal = torch.empty(B, 1, dtype=torch.bool)
+            reward_kernel(
+                new.numpy(),
+                self.goal.numpy(),
+                a.numpy(),
+                collided.numpy(),
+                REWARD_MOVE,
+                REWARD_COLLISION,
+                REWARD_STAY_ON_GOAL,
+                REWARD_GOAL,
+                reward.numpy(),
+                deviation.numpy(),
+                all_on_goal.numpy(),
+            )
+            shares = None
+        else:
+            on_goal = (new == self.goal).all(-1)  # [B, M]
+            all_on_goal = on_goal.all(-1, keepdim=True)  # [B, 1]
+            c = torch.full(on_goal.shape, REWARD_MOVE, device=self.device)
+            c = c.masked_fill((a == WAIT) & on_goal, REWARD_STAY_ON_GOAL)
+            c = c.masked_fill(collided, REWARD_COLLISION)
+            c = torch.where(all_on_goal, torch.full_like(c, REWARD_GOAL), c)
+            shares = formation_shares(new, self.goal)
+            reward = torch.stack([c, -shares], dim=-1)
+            deviation = shares.sum(-1, keepdim=True)
 
         pending = (self.step_count < self.switch_step)[:, None]
         terminated = all_on_goal & ~pending
         truncated = (self.step_count >= self.max_steps)[:, None] & ~terminated
         done = terminated | truncated
-        out = self._observe(shares)
+        out = self._observe(deviation)
         out.set(("agents", "reward"), reward)
         out.update({"done": done, "terminated": terminated, "truncated": truncated})
         M = self.num_agents
@@ -320,18 +362,67 @@ class MAiFEnv(EnvBase):
         self._goal_offsets[now] = offsets(self.goal[now])
 
     # ------------------------------------------------------------------ observation
-    def _observe(self, shares: torch.Tensor | None = None) -> TensorDictBase:
+    def _resolve_numba(self, tensordict: TensorDictBase):
+        action = tensordict.get(("agents", "action"), None)
+        if action is None:
+            raise ValueError("the step tensordict has no ('agents', 'action') entry")
         B, M = self.batch_size[0], self.num_agents
-        occ = occupancy(self.position, (self.H, self.W), self._pad)
-        obs = field_of_view(self._static, occ, self.position, self.fov)
-        if shares is None:  # at reset
-            shares = formation_shares(self.position, self.goal)
-            self._pos_offsets = offsets(self.position)
+        if tuple(action.shape) != (B, M, 5):
+            raise ValueError(
+                f"('agents', 'action') must be one-hot of shape {[B, M, 5]}, got "
+                f"{list(action.shape)}"
+            )
+        onehot = action.view(torch.uint8) if action.dtype == torch.bool else action.to(torch.uint8)
+        a = torch.empty(B, M, dtype=torch.int64)
+        new = torch.empty_like(self.position)
+        collided = torch.empty(B, M, dtype=torch.bool)
+        bad = torch.empty(B, dtype=torch.int64)
+        resolve_kernel(
+            self.grid.numpy(),
+            self.position.numpy(),
+            onehot.contiguous().numpy(),
+            a.numpy(),
+            new.numpy(),
+            collided.numpy(),
+            bad.numpy(),
+        )
+        if bool(bad.any()):
+            b = int(bad.nonzero()[0])
+            i = int(bad[b]) - 1
+            raise ValueError(f"action of agent {i} in env {b} is not one-hot: {action[b, i]}")
+        return a, new, collided
+
+    def _observe(self, deviation: torch.Tensor | None = None) -> TensorDictBase:
+        B, M = self.batch_size[0], self.num_agents
+        if deviation is None:  # at reset
+            deviation = formation_shares(self.position, self.goal).sum(-1, keepdim=True)
+        if self._numba:
+            obs = torch.empty(B, M, NUM_CHANNELS, self.fov, self.fov, dtype=torch.uint8)
+            rel = torch.empty(B, M, M, 4, dtype=torch.float32)
+            mean = torch.empty(B, M, 5, dtype=torch.float32)
+            observe_kernel(
+                self._static.numpy(),
+                self.position.numpy(),
+                self.goal.numpy(),
+                self._last_action.numpy(),
+                self.fov,
+                obs.numpy(),
+                rel.numpy(),
+                mean.numpy(),
+            )
+        else:
+            occ = occupancy(self.position, (self.H, self.W), self._pad)
+            obs = field_of_view(self._static, occ, self.position, self.fov)
+            pos_offsets = offsets(self.position)
+            rel = torch.cat([pos_offsets, self._goal_offsets], -1)
+            acted = (self._last_action >= 0)[..., None]
+            onehot = torch.nn.functional.one_hot(self._last_action.clamp(min=0), 5) * acted
+            mean = mean_actions(pos_offsets, onehot.to(torch.float32), self.fov)
         agents = TensorDict(
             {
                 "observation": obs,
-                "relative_position": torch.cat([self._pos_offsets, self._goal_offsets], -1),
-                "mean_action": self._mean_action.clone(),
+                "relative_position": rel,
+                "mean_action": mean,
                 "position": self.position.clone(),
                 "goal": self.goal.clone(),
             },
@@ -339,7 +430,7 @@ class MAiFEnv(EnvBase):
             device=self.device,
         )
         return TensorDict(
-            {"agents": agents, "formation_deviation": shares.sum(-1, keepdim=True)},
+            {"agents": agents, "formation_deviation": deviation},
             batch_size=[B],
             device=self.device,
         )
