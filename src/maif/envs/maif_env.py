@@ -268,14 +268,11 @@ class MAiFEnv(EnvBase):
             envs = mask.reshape(B).nonzero().squeeze(-1)
         if envs.numel():
             self._load(envs, self._next_instances(envs))
-        out = self._observe()
         zeros = torch.zeros(B, 1, dtype=torch.bool, device=self.device)
-        out.update({"done": zeros, "terminated": zeros.clone(), "truncated": zeros.clone()})
-        out["agents"].update(
-            {
-                "done": zeros.new_zeros(B, self.num_agents, 1),
-                "terminated": zeros.new_zeros(B, self.num_agents, 1),
-            }
+        flags = torch.zeros(B, self.num_agents, 1, dtype=torch.bool, device=self.device)
+        out = self._observe(
+            root={"done": zeros, "terminated": zeros.clone(), "truncated": zeros.clone()},
+            agents={"done": flags, "terminated": flags.clone()},
         )
         return out
 
@@ -341,17 +338,16 @@ class MAiFEnv(EnvBase):
         terminated = all_on_goal & ~pending
         truncated = (self.step_count >= self.max_steps)[:, None] & ~terminated
         done = terminated | truncated
-        out = self._observe(deviation)
-        out.set(("agents", "reward"), reward)
-        out.update({"done": done, "terminated": terminated, "truncated": truncated})
         M = self.num_agents
-        out["agents"].update(
-            {
+        return self._observe(
+            deviation,
+            root={"done": done, "terminated": terminated, "truncated": truncated},
+            agents={
+                "reward": reward,
                 "done": done[:, None].expand(-1, M, 1).clone(),
                 "terminated": terminated[:, None].expand(-1, M, 1).clone(),
-            }
+            },
         )
-        return out
 
     def _maybe_switch(self) -> None:
         now = (self.step_count == self.switch_step).nonzero().squeeze(-1)
@@ -392,7 +388,13 @@ class MAiFEnv(EnvBase):
             raise ValueError(f"action of agent {i} in env {b} is not one-hot: {action[b, i]}")
         return a, new, collided
 
-    def _observe(self, deviation: torch.Tensor | None = None) -> TensorDictBase:
+    def _observe(
+        self,
+        deviation: torch.Tensor | None = None,
+        root: dict | None = None,
+        agents: dict | None = None,
+    ) -> TensorDictBase:
+        """The observation tensordict, plus the ``root`` / ``agents`` entries of a step."""
         B, M = self.batch_size[0], self.num_agents
         if deviation is None:  # at reset
             deviation = formation_shares(self.position, self.goal).sum(-1, keepdim=True)
@@ -418,19 +420,20 @@ class MAiFEnv(EnvBase):
             acted = (self._last_action >= 0)[..., None]
             onehot = torch.nn.functional.one_hot(self._last_action.clamp(min=0), 5) * acted
             mean = mean_actions(pos_offsets, onehot.to(torch.float32), self.fov)
-        agents = TensorDict(
+        group = TensorDict(
             {
                 "observation": obs,
                 "relative_position": rel,
                 "mean_action": mean,
                 "position": self.position.clone(),
                 "goal": self.goal.clone(),
+                **(agents or {}),
             },
             batch_size=[B, M],
             device=self.device,
         )
         return TensorDict(
-            {"agents": agents, "formation_deviation": deviation},
+            {"agents": group, "formation_deviation": deviation, **(root or {})},
             batch_size=[B],
             device=self.device,
         )
