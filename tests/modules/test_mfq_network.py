@@ -14,15 +14,6 @@ from maif.modules import (
 )
 
 
-@pytest.fixture(autouse=True)
-def _seed_and_threads():
-    torch.manual_seed(0)
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def inputs(B: int, M: int):
     obs = torch.randint(0, 2, (B, M, 6, 9, 9), dtype=torch.uint8)
     rel = torch.randint(-7, 8, (B, M, M, 4)).float()

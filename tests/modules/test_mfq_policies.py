@@ -23,15 +23,6 @@ from tests.modules.mock_env import MockMAiFEnv
 pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
 
 
-@pytest.fixture(autouse=True)
-def _seed_and_threads():
-    torch.manual_seed(0)
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def q_td(q: torch.Tensor, pref: torch.Tensor) -> TensorDict:
     B, M = q.shape[:2]
     return TensorDict({"preference": pref, "agents": TensorDict({"action_value": q}, [B, M])}, [B])

@@ -22,15 +22,6 @@ from tests.objectives.mock_batch import make_transitions
 pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
 
 
-@pytest.fixture(autouse=True)
-def _seed_and_threads():
-    torch.manual_seed(0)
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)  # small matmuls; shared 2-core machines
-    yield
-    torch.set_num_threads(n)
-
-
 def make_loss(num_actions: int = 5, **kwargs) -> EnvelopeMeanFieldLoss:
     net = make_mfq_value_network(MFQNetwork(num_actions=num_actions))
     loss = EnvelopeMeanFieldLoss(net, **kwargs)
