@@ -21,6 +21,13 @@ from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from tensordict.utils import NestedKey
 from torchrl.envs.utils import ExplorationType, exploration_type
 
+from maif.modules.keys import (
+    ACTION_KEY,
+    ACTION_VALUE_KEY,
+    CHOSEN_VALUE_KEY,
+    PREFERENCE_KEY,
+    SCALAR_VALUE_KEY,
+)
 from maif.objectives.schedules import ScheduledParameter, make_schedule
 
 __all__ = [
@@ -31,12 +38,6 @@ __all__ = [
     "EpsilonGreedy",
     "make_mfq_policy",
 ]
-
-ACTION_VALUE_KEY: NestedKey = ("agents", "action_value")
-SCALAR_VALUE_KEY: NestedKey = ("agents", "scalar_action_value")
-CHOSEN_VALUE_KEY: NestedKey = ("agents", "chosen_action_value")
-ACTION_KEY: NestedKey = ("agents", "action")
-PREFERENCE_KEY: NestedKey = "preference"
 
 
 def _explores() -> bool:

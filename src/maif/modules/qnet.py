@@ -27,6 +27,14 @@ from tensordict.utils import NestedKey
 from torch import nn
 
 from maif.metrics import best_offset
+from maif.modules.keys import (
+    ACTION_VALUE_KEY,
+    MEAN_ACTION_KEY,
+    OBSERVATION_KEY,
+    PREFERENCE_KEY,
+    RELATIVE_POSITION_KEY,
+    STATE_KEY,
+)
 
 __all__ = [
     "ObservationEncoder",
@@ -39,14 +47,6 @@ __all__ = [
     "check_preference",
     "symlog",
 ]
-
-#: Default keys of ``MAiFEnv`` (DESIGN §3).
-OBSERVATION_KEY: NestedKey = ("agents", "observation")
-RELATIVE_POSITION_KEY: NestedKey = ("agents", "relative_position")
-MEAN_ACTION_KEY: NestedKey = ("agents", "mean_action")
-PREFERENCE_KEY: NestedKey = "preference"
-STATE_KEY: NestedKey = ("agents", "state_embedding")
-ACTION_VALUE_KEY: NestedKey = ("agents", "action_value")
 
 
 def symlog(x: torch.Tensor) -> torch.Tensor:

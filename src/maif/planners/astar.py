@@ -32,7 +32,7 @@ from typing import Literal
 import numpy as np
 
 from maif.planners._astar_numba import HAVE_NUMBA, astar_kernel
-from maif.planners.common import Deadline, GridGraph
+from maif.planners.common import Deadline, GridGraph, spacetime_path
 
 __all__ = ["DeviationTable", "ReservationTable", "spacetime_astar"]
 
@@ -288,11 +288,7 @@ def spacetime_astar(
         if g > best.get(key, _INF):
             continue
         if v == goal and t >= goal_ok_from:
-            out = []
-            while key >= 0:
-                out.append(key % HW)
-                key = parent[key]
-            return out[::-1]
+            return spacetime_path(key, parent, HW)
         pops += 1
         if deadline is not None and pops & 1023 == 0:
             deadline.check()

@@ -45,7 +45,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from maif.planners.astar import DeviationTable
-from maif.planners.common import Deadline, GridGraph
+from maif.planners.common import Deadline, GridGraph, spacetime_path
 
 __all__ = ["cbs_m", "focal_path", "find_conflicts"]
 
@@ -205,11 +205,7 @@ def focal_path(
         if best.get(key, (1 << 60, 0)) < (coll, d):
             continue
         if v == goal and t >= end_min:
-            out = []
-            while key >= 0:
-                out.append(key % HW)
-                key = parent[key]
-            return out[::-1]
+            return spacetime_path(key, parent, HW)
         pops += 1
         if deadline is not None and pops & 1023 == 0:
             deadline.check()

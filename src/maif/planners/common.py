@@ -34,6 +34,7 @@ __all__ = [
     "Deadline",
     "plan_with_switch",
     "paths_from_cells",
+    "spacetime_path",
 ]
 
 log = logging.getLogger(__name__)
@@ -354,3 +355,13 @@ def run_planner(
     if paths is None:
         return Plan(None, "failed", runtime, stats, "no plan found")
     return Plan(paths, "solved", runtime, stats)
+
+
+def spacetime_path(key: int, parent: dict[int, int], HW: int) -> list[int]:
+    """Cells of a space-time search path ending at node ``key = t * HW + cell``, following
+    ``parent`` back to the root (whose parent is ``-1``)."""
+    out = []
+    while key >= 0:
+        out.append(key % HW)
+        key = parent[key]
+    return out[::-1]

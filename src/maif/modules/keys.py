@@ -1,0 +1,28 @@
+"""Default TensorDict keys of the MFC-EQ modules (the env's keys of DESIGN §3, plus outputs)."""
+
+from __future__ import annotations
+
+from tensordict.utils import NestedKey
+
+__all__ = [
+    "ACTION_KEY",
+    "ACTION_VALUE_KEY",
+    "CHOSEN_VALUE_KEY",
+    "MEAN_ACTION_KEY",
+    "OBSERVATION_KEY",
+    "PREFERENCE_KEY",
+    "RELATIVE_POSITION_KEY",
+    "SCALAR_VALUE_KEY",
+    "STATE_KEY",
+]
+
+OBSERVATION_KEY: NestedKey = ("agents", "observation")
+RELATIVE_POSITION_KEY: NestedKey = ("agents", "relative_position")
+MEAN_ACTION_KEY: NestedKey = ("agents", "mean_action")
+ACTION_KEY: NestedKey = ("agents", "action")
+PREFERENCE_KEY: NestedKey = "preference"
+#: written by the modules
+STATE_KEY: NestedKey = ("agents", "state_embedding")
+ACTION_VALUE_KEY: NestedKey = ("agents", "action_value")
+SCALAR_VALUE_KEY: NestedKey = ("agents", "scalar_action_value")
+CHOSEN_VALUE_KEY: NestedKey = ("agents", "chosen_action_value")
