@@ -1,9 +1,12 @@
 """Compiled CPU kernels of the MAiF step (numba), used by ``MAiFEnv(backend="numba")``.
 
-They compute exactly what the tensor code of :mod:`maif.envs.dynamics` and
-:mod:`maif.envs.observation` computes (a property test checks the two against each other),
-but in one pass over the agents of each environment, environments in parallel (``prange``):
-the eager tensor version pays ~100 separate ops per step, which bounds it on a CPU.
+They compute exactly what the tensor code of :mod:`maif.envs.dynamics`,
+:mod:`maif.envs.observation` and ``MAiFEnv`` computes (a property test checks the two backends
+against each other), but in one pass over the agents of each environment, environments in
+parallel (``prange``): the eager tensor version pays ~100 separate ops per step, which bounds
+it on a CPU. Each per-env body is a plain ``@njit`` function; the kernels run them over the
+batch, alone or fused (``step_kernel``: moves, rewards and observation in one launch, for
+envs whose goals cannot change during the step).
 
 Move resolution keeps the round-synchronous rule of DESIGN §1: every round decides all losers
 from the claims at its start, then reverts them together.
@@ -14,10 +17,152 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["observe_kernel", "resolve_kernel", "reward_kernel"]
+__all__ = ["observe_kernel", "resolve_kernel", "reward_kernel", "step_kernel"]
 
 _DR = np.array([-1, 1, 0, 0, 0], dtype=np.int64)
 _DC = np.array([0, 0, -1, 1, 0], dtype=np.int64)
+
+
+@njit(cache=True)
+def _resolve_env(b, grid, pos, onehot, action, new, collided, bad):  # pragma: no cover
+    H, W = grid.shape[1], grid.shape[2]
+    M = pos.shape[1]
+    qr = np.empty(M, np.int64)
+    qc = np.empty(M, np.int64)
+    lose = np.zeros(M, np.bool_)
+    bad[b] = 0
+    for i in range(M):
+        a = 0
+        ones = 0
+        for k in range(5):
+            if onehot[b, i, k] != 0:
+                ones += 1
+                a = k
+        if ones != 1 and bad[b] == 0:
+            bad[b] = i + 1
+        action[b, i] = a
+        r = pos[b, i, 0] + _DR[a]
+        c = pos[b, i, 1] + _DC[a]
+        collided[b, i] = False
+        if r < 0 or r >= H or c < 0 or c >= W or grid[b, r, c]:
+            r = pos[b, i, 0]
+            c = pos[b, i, 1]
+            collided[b, i] = True
+        qr[i] = r
+        qc[i] = c
+    # swaps between two movers
+    for i in range(M):
+        lose[i] = False
+        if qr[i] == pos[b, i, 0] and qc[i] == pos[b, i, 1]:
+            continue
+        for j in range(M):
+            if (
+                j != i
+                and qr[i] == pos[b, j, 0]
+                and qc[i] == pos[b, j, 1]
+                and qr[j] == pos[b, i, 0]
+                and qc[j] == pos[b, i, 1]
+            ):
+                lose[i] = True
+    for i in range(M):
+        if lose[i]:
+            qr[i] = pos[b, i, 0]
+            qc[i] = pos[b, i, 1]
+            collided[b, i] = True
+    # vertex conflicts, round by round
+    for _ in range(M + 1):
+        any_lose = False
+        for i in range(M):
+            lose[i] = False
+            if qr[i] == pos[b, i, 0] and qc[i] == pos[b, i, 1]:
+                continue  # a stayer never loses
+            for j in range(M):
+                if j == i or qr[j] != qr[i] or qc[j] != qc[i]:
+                    continue
+                stays = qr[j] == pos[b, j, 0] and qc[j] == pos[b, j, 1]
+                if stays or j < i:
+                    lose[i] = True
+                    break
+            any_lose |= lose[i]
+        if not any_lose:
+            break
+        for i in range(M):
+            if lose[i]:
+                qr[i] = pos[b, i, 0]
+                qc[i] = pos[b, i, 1]
+                collided[b, i] = True
+    for i in range(M):
+        new[b, i, 0] = qr[i]
+        new[b, i, 1] = qc[i]
+
+
+@njit(cache=True)
+def _reward_env(
+    b, pos, goal, action, collided, move, hit, stay, arrive, reward, deviation, all_on
+):  # pragma: no cover
+    M = pos.shape[1]
+    dr = np.empty(M, np.int64)
+    dc = np.empty(M, np.int64)
+    done = True
+    for i in range(M):
+        dr[i] = pos[b, i, 0] - goal[b, i, 0]
+        dc[i] = pos[b, i, 1] - goal[b, i, 1]
+        if dr[i] != 0 or dc[i] != 0:
+            done = False
+    mr = np.sort(dr)[(M - 1) // 2]  # lower median, as torch.median
+    mc = np.sort(dc)[(M - 1) // 2]
+    total = 0.0
+    for i in range(M):
+        share = abs(dr[i] - mr) + abs(dc[i] - mc)
+        total += share
+        if done:
+            c = arrive
+        elif collided[b, i]:
+            c = hit
+        elif action[b, i] == 4 and dr[i] == 0 and dc[i] == 0:
+            c = stay
+        else:
+            c = move
+        reward[b, i, 0] = c
+        reward[b, i, 1] = -share
+    deviation[b, 0] = total
+    all_on[b, 0] = done
+
+
+@njit(cache=True)
+def _observe_env(b, static, pos, goal, action, fov, obs, rel, mean):  # pragma: no cover
+    M = pos.shape[1]
+    p = fov // 2
+    for i in range(M):
+        r0 = pos[b, i, 0]
+        c0 = pos[b, i, 1]
+        for dr in range(fov):
+            for dc in range(fov):
+                s = static[b, i, r0 + dr, c0 + dc]  # bit 4 obstacle, bits 0-3 directions
+                obs[b, i, 0, dr, dc] = 0
+                obs[b, i, 1, dr, dc] = (s >> 4) & 1
+                obs[b, i, 2, dr, dc] = s & 1
+                obs[b, i, 3, dr, dc] = (s >> 1) & 1
+                obs[b, i, 4, dr, dc] = (s >> 2) & 1
+                obs[b, i, 5, dr, dc] = (s >> 3) & 1
+        for k in range(5):
+            mean[b, i, k] = 0.0
+        count = 0
+        for m in range(M):
+            dr = pos[b, m, 0] - r0
+            dc = pos[b, m, 1] - c0
+            rel[b, i, m, 0] = dr
+            rel[b, i, m, 1] = dc
+            rel[b, i, m, 2] = goal[b, m, 0] - goal[b, i, 0]
+            rel[b, i, m, 3] = goal[b, m, 1] - goal[b, i, 1]
+            if m != i and -p <= dr <= p and -p <= dc <= p:
+                obs[b, i, 0, dr + p, dc + p] = 1
+                if action[b, m] >= 0:
+                    mean[b, i, action[b, m]] += 1.0
+                    count += 1
+        if count > 0:
+            for k in range(5):
+                mean[b, i, k] /= count
 
 
 @njit(parallel=True, cache=True)
@@ -28,76 +173,23 @@ def resolve_kernel(grid, pos, onehot, action, new, collided, bad):  # pragma: no
     ``new [B,M,2]``, ``collided [B,M]``, and ``bad [B]``: 1 + the first agent whose action is
     not one-hot (0 if none; the env then raises before using the result).
     """
-    B, H, W = grid.shape
-    M = pos.shape[1]
-    for b in prange(B):
-        qr = np.empty(M, np.int64)
-        qc = np.empty(M, np.int64)
-        lose = np.zeros(M, np.bool_)
-        bad[b] = 0
-        for i in range(M):
-            a = 0
-            ones = 0
-            for k in range(5):
-                if onehot[b, i, k] != 0:
-                    ones += 1
-                    a = k
-            if ones != 1 and bad[b] == 0:
-                bad[b] = i + 1
-            action[b, i] = a
-            r = pos[b, i, 0] + _DR[a]
-            c = pos[b, i, 1] + _DC[a]
-            collided[b, i] = False
-            if r < 0 or r >= H or c < 0 or c >= W or grid[b, r, c]:
-                r = pos[b, i, 0]
-                c = pos[b, i, 1]
-                collided[b, i] = True
-            qr[i] = r
-            qc[i] = c
-        # swaps between two movers
-        for i in range(M):
-            lose[i] = False
-            if qr[i] == pos[b, i, 0] and qc[i] == pos[b, i, 1]:
-                continue
-            for j in range(M):
-                if (
-                    j != i
-                    and qr[i] == pos[b, j, 0]
-                    and qc[i] == pos[b, j, 1]
-                    and qr[j] == pos[b, i, 0]
-                    and qc[j] == pos[b, i, 1]
-                ):
-                    lose[i] = True
-        for i in range(M):
-            if lose[i]:
-                qr[i] = pos[b, i, 0]
-                qc[i] = pos[b, i, 1]
-                collided[b, i] = True
-        # vertex conflicts, round by round
-        for _ in range(M + 1):
-            any_lose = False
-            for i in range(M):
-                lose[i] = False
-                if qr[i] == pos[b, i, 0] and qc[i] == pos[b, i, 1]:
-                    continue  # a stayer never loses
-                for j in range(M):
-                    if j == i or qr[j] != qr[i] or qc[j] != qc[i]:
-                        continue
-                    stays = qr[j] == pos[b, j, 0] and qc[j] == pos[b, j, 1]
-                    if stays or j < i:
-                        lose[i] = True
-                        break
-                any_lose |= lose[i]
-            if not any_lose:
-                break
-            for i in range(M):
-                if lose[i]:
-                    qr[i] = pos[b, i, 0]
-                    qc[i] = pos[b, i, 1]
-                    collided[b, i] = True
-        for i in range(M):
-            new[b, i, 0] = qr[i]
-            new[b, i, 1] = qc[i]
+    for b in prange(grid.shape[0]):
+        _resolve_env(b, grid, pos, onehot, action, new, collided, bad)
+
+
+@njit(parallel=True, cache=True)
+def reward_kernel(
+    pos, goal, action, collided, move, hit, stay, arrive, reward, deviation, all_on
+):  # pragma: no cover
+    """Rewards ``(c, -F^i)`` ``[B,M,2]``, ``F(t)`` ``[B,1]`` and the all-on-goal flag ``[B,1]``.
+
+    ``F^i`` uses the lower median of ``p - g`` per coordinate, as ``maif.metrics``;
+    ``move`` / ``hit`` / ``stay`` / ``arrive`` are the reward constants.
+    """
+    for b in prange(pos.shape[0]):
+        _reward_env(
+            b, pos, goal, action, collided, move, hit, stay, arrive, reward, deviation, all_on
+        )
 
 
 @njit(parallel=True, cache=True)
@@ -112,78 +204,37 @@ def observe_kernel(static, pos, goal, action, fov, obs, rel, mean):  # pragma: n
         obs: out ``[B, M, 6, fov, fov]`` uint8; rel: out ``[B, M, M, 4]`` float32;
         mean: out ``[B, M, 5]`` float32.
     """
-    B, M = pos.shape[0], pos.shape[1]
-    p = fov // 2
-    for b in prange(B):
-        for i in range(M):
-            r0 = pos[b, i, 0]
-            c0 = pos[b, i, 1]
-            for dr in range(fov):
-                for dc in range(fov):
-                    s = static[b, i, r0 + dr, c0 + dc]  # bit 4 obstacle, bits 0-3 directions
-                    obs[b, i, 0, dr, dc] = 0
-                    obs[b, i, 1, dr, dc] = (s >> 4) & 1
-                    obs[b, i, 2, dr, dc] = s & 1
-                    obs[b, i, 3, dr, dc] = (s >> 1) & 1
-                    obs[b, i, 4, dr, dc] = (s >> 2) & 1
-                    obs[b, i, 5, dr, dc] = (s >> 3) & 1
-            for k in range(5):
-                mean[b, i, k] = 0.0
-            count = 0
-            for m in range(M):
-                dr = pos[b, m, 0] - r0
-                dc = pos[b, m, 1] - c0
-                rel[b, i, m, 0] = dr
-                rel[b, i, m, 1] = dc
-                rel[b, i, m, 2] = goal[b, m, 0] - goal[b, i, 0]
-                rel[b, i, m, 3] = goal[b, m, 1] - goal[b, i, 1]
-                if m != i and -p <= dr <= p and -p <= dc <= p:
-                    obs[b, i, 0, dr + p, dc + p] = 1
-                    if action[b, m] >= 0:
-                        mean[b, i, action[b, m]] += 1.0
-                        count += 1
-            if count > 0:
-                for k in range(5):
-                    mean[b, i, k] /= count
+    for b in prange(pos.shape[0]):
+        _observe_env(b, static, pos, goal, action, fov, obs, rel, mean)
 
 
 @njit(parallel=True, cache=True)
-def reward_kernel(
-    pos, goal, action, collided, move, hit, stay, arrive, reward, deviation, all_on
+def step_kernel(
+    grid,
+    static,
+    pos,
+    goal,
+    onehot,
+    fov,
+    move,
+    hit,
+    stay,
+    arrive,
+    action,
+    new,
+    collided,
+    bad,
+    reward,
+    deviation,
+    all_on,
+    obs,
+    rel,
+    mean,
 ):  # pragma: no cover
-    """Rewards ``(c, -F^i)``, ``F(t)`` and the all-on-goal flag of every env (DESIGN §1).
-
-    ``F^i`` uses the lower median of ``p - g`` per coordinate, as ``maif.metrics``;
-    ``move`` / ``hit`` / ``stay`` / ``arrive`` are the reward constants.
-    """
-    B, M = pos.shape[0], pos.shape[1]
-    for b in prange(B):
-        dr = np.empty(M, np.int64)
-        dc = np.empty(M, np.int64)
-        done = True
-        for i in range(M):
-            dr[i] = pos[b, i, 0] - goal[b, i, 0]
-            dc[i] = pos[b, i, 1] - goal[b, i, 1]
-            if dr[i] != 0 or dc[i] != 0:
-                done = False
-        sr = np.sort(dr)
-        sc = np.sort(dc)
-        mr = sr[(M - 1) // 2]
-        mc = sc[(M - 1) // 2]
-        total = 0.0
-        for i in range(M):
-            share = abs(dr[i] - mr) + abs(dc[i] - mc)
-            total += share
-            on_goal = dr[i] == 0 and dc[i] == 0
-            if done:
-                c = arrive
-            elif collided[b, i]:
-                c = hit
-            elif action[b, i] == 4 and on_goal:
-                c = stay
-            else:
-                c = move
-            reward[b, i, 0] = c
-            reward[b, i, 1] = -share
-        deviation[b, 0] = total
-        all_on[b, 0] = done
+    """``resolve_kernel``, ``reward_kernel`` and ``observe_kernel`` fused, env by env."""
+    for b in prange(pos.shape[0]):
+        _resolve_env(b, grid, pos, onehot, action, new, collided, bad)
+        _reward_env(
+            b, new, goal, action, collided, move, hit, stay, arrive, reward, deviation, all_on
+        )
+        _observe_env(b, static, new, goal, action, fov, obs, rel, mean)

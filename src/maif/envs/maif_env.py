@@ -38,9 +38,9 @@ from maif.envs.observation import (
 from maif.metrics import formation_shares
 
 try:  # compiled CPU step (optional dependency numba: the "fast" / "dev" extras)
-    from maif.envs._numba_step import observe_kernel, resolve_kernel, reward_kernel
+    from maif.envs._numba_step import observe_kernel, resolve_kernel, reward_kernel, step_kernel
 except ImportError:  # pragma: no cover - exercised where numba is missing
-    observe_kernel = resolve_kernel = reward_kernel = None
+    observe_kernel = resolve_kernel = reward_kernel = step_kernel = None
 
 __all__ = ["MAiFEnv", "REWARD_MOVE", "REWARD_COLLISION", "REWARD_GOAL", "REWARD_STAY_ON_GOAL"]
 
@@ -294,7 +294,10 @@ class MAiFEnv(EnvBase):
         return action.to(torch.int64).argmax(-1)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        if self._numba:
+        views = None
+        if self._numba and not self.dynamic:  # goals cannot change: one fused kernel
+            a, new, collided, reward, deviation, all_on_goal, views = self._step_fused(tensordict)
+        elif self._numba:
             a, new, collided = self._resolve_numba(tensordict)
         else:
             a = self._action_index(tensordict)
@@ -304,7 +307,7 @@ class MAiFEnv(EnvBase):
         self.step_count += 1
         if self.dynamic:
             self._maybe_switch()
-        if self._numba:
+        if views is None and self._numba:
             B, M = self.batch_size[0], self.num_agents
             reward = torch.empty(B, M, 2)
             deviation = torch.empty(B, 1)
@@ -323,7 +326,7 @@ class MAiFEnv(EnvBase):
                 all_on_goal.numpy(),
             )
             shares = None
-        else:
+        elif views is None:
             on_goal = (new == self.goal).all(-1)  # [B, M]
             all_on_goal = on_goal.all(-1, keepdim=True)  # [B, 1]
             c = torch.full(on_goal.shape, REWARD_MOVE, device=self.device)
@@ -341,6 +344,7 @@ class MAiFEnv(EnvBase):
         M = self.num_agents
         return self._observe(
             deviation,
+            views=views,
             root={"done": done, "terminated": terminated, "truncated": truncated},
             agents={
                 "reward": reward,
@@ -358,7 +362,8 @@ class MAiFEnv(EnvBase):
         self._goal_offsets[now] = offsets(self.goal[now])
 
     # ------------------------------------------------------------------ observation
-    def _resolve_numba(self, tensordict: TensorDictBase):
+    def _onehot(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """The step's action and a uint8 view of it, after checking its shape."""
         action = tensordict.get(("agents", "action"), None)
         if action is None:
             raise ValueError("the step tensordict has no ('agents', 'action') entry")
@@ -369,6 +374,18 @@ class MAiFEnv(EnvBase):
                 f"{list(action.shape)}"
             )
         onehot = action.view(torch.uint8) if action.dtype == torch.bool else action.to(torch.uint8)
+        return action, onehot.contiguous()
+
+    @staticmethod
+    def _raise_bad(bad: torch.Tensor, action: torch.Tensor) -> None:
+        if bool(bad.any()):
+            b = int(bad.nonzero()[0])
+            i = int(bad[b]) - 1
+            raise ValueError(f"action of agent {i} in env {b} is not one-hot: {action[b, i]}")
+
+    def _resolve_numba(self, tensordict: TensorDictBase):
+        action, onehot = self._onehot(tensordict)
+        B, M = self.batch_size[0], self.num_agents
         a = torch.empty(B, M, dtype=torch.int64)
         new = torch.empty_like(self.position)
         collided = torch.empty(B, M, dtype=torch.bool)
@@ -376,29 +393,71 @@ class MAiFEnv(EnvBase):
         resolve_kernel(
             self.grid.numpy(),
             self.position.numpy(),
-            onehot.contiguous().numpy(),
+            onehot.numpy(),
             a.numpy(),
             new.numpy(),
             collided.numpy(),
             bad.numpy(),
         )
-        if bool(bad.any()):
-            b = int(bad.nonzero()[0])
-            i = int(bad[b]) - 1
-            raise ValueError(f"action of agent {i} in env {b} is not one-hot: {action[b, i]}")
+        self._raise_bad(bad, action)
         return a, new, collided
+
+    def _step_fused(self, tensordict: TensorDictBase):
+        action, onehot = self._onehot(tensordict)
+        B, M, L = self.batch_size[0], self.num_agents, self.fov
+        a = torch.empty(B, M, dtype=torch.int64)
+        new = torch.empty_like(self.position)
+        collided = torch.empty(B, M, dtype=torch.bool)
+        bad = torch.empty(B, dtype=torch.int64)
+        reward = torch.empty(B, M, 2)
+        deviation = torch.empty(B, 1)
+        all_on_goal = torch.empty(B, 1, dtype=torch.bool)
+        obs = torch.empty(B, M, NUM_CHANNELS, L, L, dtype=torch.uint8)
+        rel = torch.empty(B, M, M, 4)
+        mean = torch.empty(B, M, 5)
+        step_kernel(
+            self.grid.numpy(),
+            self._static.numpy(),
+            self.position.numpy(),
+            self.goal.numpy(),
+            onehot.numpy(),
+            L,
+            REWARD_MOVE,
+            REWARD_COLLISION,
+            REWARD_STAY_ON_GOAL,
+            REWARD_GOAL,
+            a.numpy(),
+            new.numpy(),
+            collided.numpy(),
+            bad.numpy(),
+            reward.numpy(),
+            deviation.numpy(),
+            all_on_goal.numpy(),
+            obs.numpy(),
+            rel.numpy(),
+            mean.numpy(),
+        )
+        self._raise_bad(bad, action)
+        return a, new, collided, reward, deviation, all_on_goal, (obs, rel, mean)
 
     def _observe(
         self,
         deviation: torch.Tensor | None = None,
         root: dict | None = None,
         agents: dict | None = None,
+        views: tuple | None = None,
     ) -> TensorDictBase:
-        """The observation tensordict, plus the ``root`` / ``agents`` entries of a step."""
+        """The observation tensordict, plus the ``root`` / ``agents`` entries of a step.
+
+        ``views`` are ``(observation, relative_position, mean_action)`` already computed by
+        the fused kernel.
+        """
         B, M = self.batch_size[0], self.num_agents
         if deviation is None:  # at reset
             deviation = formation_shares(self.position, self.goal).sum(-1, keepdim=True)
-        if self._numba:
+        if views is not None:
+            obs, rel, mean = views
+        elif self._numba:
             obs = torch.empty(B, M, NUM_CHANNELS, self.fov, self.fov, dtype=torch.uint8)
             rel = torch.empty(B, M, M, 4, dtype=torch.float32)
             mean = torch.empty(B, M, 5, dtype=torch.float32)
