@@ -173,9 +173,7 @@ def evaluate(value_net, cfg: Config) -> dict:
     env = mo_gym.make("deep-sea-treasure-v0")
     ccs = convex_coverage_set(env.unwrapped.pareto_front(cfg.gamma))
     lams = torch.linspace(0.0, 1.0, cfg.eval_points)
-    rets = greedy_returns(
-        value_net, lams, cfg.gamma, scale=(cfg.treasure_scale, cfg.time_scale)
-    )
+    rets = greedy_returns(value_net, lams, cfg.gamma, scale=(cfg.treasure_scale, cfg.time_scale))
     w = _lam_to_pref(lams).double().numpy()
     optimum = (w @ ccs.T).max(-1)
     achieved = (w * rets).sum(-1)
@@ -212,9 +210,7 @@ def train(cfg: Config, callback=None):
         else SoftUpdate(loss, tau=cfg.tau)
     )
     scale = np.array([cfg.treasure_scale, cfg.time_scale], dtype=np.float32)
-    homotopy = HomotopySchedule(
-        loss, max(1, cfg.homotopy_steps), end=cfg.zeta_end
-    )
+    homotopy = HomotopySchedule(loss, max(1, cfg.homotopy_steps), end=cfg.zeta_end)
     policy = make_mfq_policy(
         value_net,
         exploration="epsilon",

@@ -42,8 +42,9 @@ def update_rate(cfg, updates: int) -> tuple[float, int]:
     target = builders.make_target_updater(loss, cfg.loss)
     lv = cfg.curriculum.levels[0]
     env = builders.make_env(cfg.env, lv.map_size, lv.num_agents, 0)
-    data = env.rollout(max(4, cfg.buffer.batch_size // cfg.env.num_envs + 1), policy,
-                       break_when_any_done=False)
+    data = env.rollout(
+        max(4, cfg.buffer.batch_size // cfg.env.num_envs + 1), policy, break_when_any_done=False
+    )
     batch = data.reshape(-1)[: cfg.buffer.batch_size].select(*loss.in_keys, strict=False)
     for i in range(updates + 3):
         if i == 3:
@@ -66,16 +67,20 @@ def main() -> None:
     torch.set_num_threads(2)
     cfg = load_config([f"experiment={a.experiment}"])
     lv = cfg.curriculum.levels[0]
-    print(f"# train throughput, experiment={a.experiment}: {lv.map_size}x{lv.map_size}, "
-          f"{lv.num_agents} agents, {cfg.env.num_envs} envs per worker; "
-          f"{platform.processor() or platform.machine()}, torch threads 2\n")
+    print(
+        f"# train throughput, experiment={a.experiment}: {lv.map_size}x{lv.map_size}, "
+        f"{lv.num_agents} agents, {cfg.env.num_envs} envs per worker; "
+        f"{platform.processor() or platform.machine()}, torch threads 2\n"
+    )
     print("| num_collectors | env frames/s | agent-steps/s |\n|---|---|---|")
     for n in a.collectors:
         r = collect_rate(load_config([f"experiment={a.experiment}"]), n, a.frames)
         print(f"| {n} | {r:,.0f} | {r * lv.num_agents:,.0f} |")
     u, bs = update_rate(cfg, a.updates)
-    print(f"\nlearner: {u:.2f} updates/s at batch {bs} transitions x {lv.num_agents} agents, "
-          f"N_omega={cfg.loss.num_preferences} ({u * bs:,.0f} transitions/s)")
+    print(
+        f"\nlearner: {u:.2f} updates/s at batch {bs} transitions x {lv.num_agents} agents, "
+        f"N_omega={cfg.loss.num_preferences} ({u * bs:,.0f} transitions/s)"
+    )
 
 
 if __name__ == "__main__":
