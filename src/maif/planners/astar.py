@@ -281,7 +281,6 @@ def spacetime_astar(
     parent: dict[int, int] = {start: -1}
     heap = [(lam * h[start], 0, 0, 0.0, start, 0)]
     ctr = 0
-    pops = 0
     while heap:
         _, negt, _, g, v, t = heapq.heappop(heap)
         key = t * HW + v
@@ -289,9 +288,8 @@ def spacetime_astar(
             continue
         if v == goal and t >= goal_ok_from:
             return spacetime_path(key, parent, HW)
-        pops += 1
-        if deadline is not None and pops & 1023 == 0:
-            deadline.check()
+        if deadline is not None:
+            deadline.tick()
         t1 = t + 1
         if t1 > max_t:
             continue

@@ -188,7 +188,6 @@ def focal_path(
     focal = [start_node]
     open_by_f: dict[int, list] = {}
     ctr = 0
-    pops = 0
     while True:
         if not focal:
             if not open_by_f:
@@ -206,9 +205,8 @@ def focal_path(
             continue
         if v == goal and t >= end_min:
             return spacetime_path(key, parent, HW)
-        pops += 1
-        if deadline is not None and pops & 1023 == 0:
-            deadline.check()
+        if deadline is not None:
+            deadline.tick()
         t1 = t + 1
         if t1 > max_t:
             continue

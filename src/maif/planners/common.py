@@ -52,14 +52,24 @@ class Deadline:
 
     Example:
         >>> d = Deadline(None)
-        >>> d.check(); d.expired()
+        >>> d.check(); d.tick(); d.expired()
         False
     """
+
+    #: :meth:`tick` reads the clock once per this many calls (a power of two).
+    TICKS_PER_CHECK = 1024
 
     def __init__(self, time_limit_s: float | None) -> None:
         self.limit = float("inf") if time_limit_s is None else float(time_limit_s)
         self.start = time.perf_counter()
         self.end = self.start + self.limit
+        self._ticks = 0
+
+    def tick(self) -> None:
+        """Count one search step; :meth:`check` every ``TICKS_PER_CHECK`` steps."""
+        self._ticks += 1
+        if self._ticks & (self.TICKS_PER_CHECK - 1) == 0:
+            self.check()
 
     def expired(self) -> bool:
         return time.perf_counter() > self.end

@@ -46,7 +46,6 @@ def joint_astar(space: JointSpace, deadline: Deadline | None = None) -> int | No
         return None
     best = {start: 0}
     heap = [(h0, 0, start)]
-    pops = 0
     while heap:
         f, negt, s = heapq.heappop(heap)
         t = -negt
@@ -54,9 +53,8 @@ def joint_astar(space: JointSpace, deadline: Deadline | None = None) -> int | No
             continue
         if s == goal:
             return t
-        pops += 1
-        if deadline is not None and pops & 1023 == 0:
-            deadline.check()
+        if deadline is not None:
+            deadline.tick()
         t1 = t + 1
         for s2 in space.successors(s):
             if best.get(s2, 1 << 60) <= t1:
@@ -78,7 +76,6 @@ def focal_deviation_search(
     lab_parent = [-1]
     heap = [(space.deviation(start), space.h(start), 0, 0)]  # (D, f, t, label)
     min_t: dict[tuple[int, ...], int] = {}
-    pops = 0
     while heap:
         D, f, t, lab = heapq.heappop(heap)
         s = lab_state[lab]
@@ -91,9 +88,8 @@ def focal_deviation_search(
                 states.append(lab_state[lab])
                 lab = lab_parent[lab]
             return states[::-1]
-        pops += 1
-        if deadline is not None and pops & 1023 == 0:
-            deadline.check()
+        if deadline is not None:
+            deadline.tick()
         t1 = t + 1
         for s2 in space.successors(s):
             if min_t.get(s2, 1 << 60) <= t1:

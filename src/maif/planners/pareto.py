@@ -78,7 +78,6 @@ def pareto_frontier(
     g2min: dict[tuple[int, ...], int] = {}
     best_d = 1 << 60
     out: list[ParetoPoint] = []
-    pops = 0
     while heap:
         f, D, t, lab = heapq.heappop(heap)
         if D >= best_d:
@@ -96,9 +95,7 @@ def pareto_frontier(
                 k = lab_parent[k]
             out.append(ParetoPoint(t, D, D / space.M, space.to_paths(states[::-1])))
             continue
-        pops += 1
-        if pops & 1023 == 0:
-            deadline.check()
+        deadline.tick()
         t1 = t + 1
         if max_t is not None and t1 > max_t:
             continue

@@ -103,7 +103,6 @@ def leader_path(
     nodes_p = [-1]
     heap = [(int(bl[s]), 0, 0)]
     min_t: dict[int, int] = {}
-    pops = 0
     while heap:
         c, t, idx = heapq.heappop(heap)
         v = nodes_v[idx]
@@ -117,9 +116,8 @@ def leader_path(
                 out.append(nodes_v[idx])
                 idx = nodes_p[idx]
             return c, out[::-1]
-        pops += 1
-        if deadline is not None and pops & 4095 == 0:
-            deadline.check()
+        if deadline is not None:
+            deadline.tick()
         t1 = t + 1
         for u in moves[v]:
             if t1 + h[u] > bound:
