@@ -1,11 +1,21 @@
 # @package _global_
-# A CPU-sized run (2 cores, a few hours) meant to reach the 32x32 / 10-agent level.
+# The CPU run that trained the shipped model (src/maif/checkpoints/mfceq.pt; issue 6): one core,
+# ~100 minutes. Changes from the paper / TrainConfig defaults, and why (benchmarks/README.md):
+# - epsilon-greedy exploration with guide=0.8 instead of Boltzmann: 80 % of the random actions
+#   follow the shortest-path channels in one fixed order, so exploring teams reach their goals
+#   in formation from the first episode (Boltzmann on near-equal Q-values is a random walk that
+#   never reaches a goal 40+ cells away on 2 cores' budget);
+# - env.shaping=0.2: a progress bonus on the path objective (ShortestPathShaping), which turns
+#   the sparse "on the goal" signal into a dense one;
+# - a longer curriculum that ends at 48x48 / 16 agents (the Table I setting), judged on the
+#   greedy evaluations (curriculum.judge=eval): guided exploration alone solves every level.
 experiment: default
 out_dir: runs/default
 checkpoint_every: 20
 env:
   formation_size: 9
   num_envs: 16
+  shaping: 0.2
 curriculum:
   levels:
     - {map_size: 30, num_agents: 5}
@@ -13,11 +23,20 @@ curriculum:
     - {map_size: 32, num_agents: 8}
     - {map_size: 32, num_agents: 10}
     - {map_size: 40, num_agents: 10}
+    - {map_size: 32, num_agents: 16}
+    - {map_size: 48, num_agents: 16}
   threshold: 0.9
   window: 100
+  judge: eval
+exploration:
+  kind: epsilon
+  eps_init: 1.0
+  eps_end: 0.05
+  guide: 0.8
+  annealing_frames: 300000
 collector:
   frames_per_batch: 512
-  total_frames: 2000000
+  total_frames: 19999744
   init_random_frames: 2048
 buffer:
   size: 50000

@@ -104,6 +104,24 @@ def test_boltzmann_schedule_and_epsilon_extremes():
         make_mfq_policy(make_mfq_value_network(), exploration="softmax")
 
 
+def test_guided_epsilon_follows_the_first_shortest_move():
+    N = 4000
+    obs = torch.zeros(N, 2, 6, 9, 9, dtype=torch.uint8)
+    obs[:, 0, 3, 4, 4] = obs[:, 0, 5, 4, 4] = 1  # agent 0: down and right are shortest
+    obs[:, 0, 2, 4, 3] = 1  # a channel off the centre cell is ignored
+    # agent 1 has no shortest move: it is on its goal
+    a = torch.nn.functional.one_hot(torch.full((N, 2), 2), 5)
+    td = TensorDict({"agents": TensorDict({"action": a, "observation": obs}, [N, 2])}, [N])
+    guided = EpsilonGreedy(1.0, guide=1.0)(td.clone())["agents", "action"].argmax(-1)
+    assert guided[:, 0].eq(1).all() and guided[:, 1].eq(4).all()
+    half = EpsilonGreedy(1.0, guide=0.5)(td.clone())["agents", "action"].argmax(-1)[:, 0]
+    share = half.eq(1).float().mean()  # 0.5 guided + 0.5 * 1/5 uniform
+    assert 0.55 < share < 0.65
+    assert half.ne(1).any()
+    with pytest.raises(ValueError, match="guide"):
+        EpsilonGreedy(1.0, guide=1.5)
+
+
 def test_policy_in_collector_and_loss_on_its_batch():
     env = MockMAiFEnv(B=2, M=3, max_steps=4)
     value_net = make_mfq_value_network()

@@ -116,6 +116,26 @@ def test_curriculum_promotion():
     assert cur.episodes == 4
     with pytest.raises(ValueError, match="threshold"):
         Curriculum([(10, 2)], threshold=2.0)
+    assert not cur.record_eval(1.0)  # judged on the collected episodes
+
+
+def test_curriculum_judged_on_greedy_evaluations():
+    cur = Curriculum([(10, 2), (12, 3)], threshold=0.5, window=2, judge="eval")
+    ones = torch.ones(4, dtype=torch.bool)
+    assert not cur.record(terminated=ones, done=ones) and cur.level == 0
+    assert not cur.record_eval(0.5)  # must exceed the threshold
+    assert cur.record_eval(0.75) and cur.level == 1
+    assert not cur.record_eval(1.0) and cur.level == 1  # the last level is kept
+    with pytest.raises(ValueError, match="judge"):
+        Curriculum([(10, 2)], judge="behaviour")
+
+
+def test_trainer_promotes_on_an_evaluation(tmp_path):
+    cfg = smoke(tmp_path, "curriculum.judge=eval", "eval.every=1", "collector.total_frames=256")
+    trainer = MFCEQTrainer(cfg)
+    trainer.evaluate = lambda: {"eval/success_rate": 1.0}  # a perfect greedy evaluation
+    trainer.train()
+    assert trainer.curriculum.level == 1 and trainer._collectors_built == 2
 
 
 class PromoteOnce(Curriculum):
@@ -215,6 +235,28 @@ def test_evaluate_cli_with_a_checkpoint(tmp_path):
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert 0.0 <= summary["success_rate"] <= 1.0
     assert load_instances(tmp_path / "set").shape[0] == 4
+
+
+def test_shaping_and_guided_exploration_in_the_trainer(tmp_path):
+    from maif.envs import ShortestPathShaping
+    from maif.modules import EpsilonGreedy
+    from maif.trainers.builders import make_env
+
+    cfg = smoke(
+        tmp_path,
+        "env.shaping=0.1",
+        "exploration.kind=epsilon",
+        "exploration.guide=0.5",
+        "collector.total_frames=128",
+        "eval.every=0",
+    )
+    env = make_env(cfg.env, 12, 3, seed=0)
+    assert isinstance(env.transform[-1], ShortestPathShaping) and env.transform[-1].kappa == 0.1
+    trainer = MFCEQTrainer(cfg).train()
+    assert isinstance(trainer.policy.module[-1], EpsilonGreedy)
+    assert trainer.policy.module[-1].guide == 0.5 and trainer.updates > 0
+    preset = load_config(["experiment=default"])
+    assert preset.env.shaping > 0 and preset.exploration.guide > 0
 
 
 def test_bad_config_overrides(tmp_path):

@@ -9,7 +9,7 @@ from maif.envs.grid import instances_from_maps, parse_actions, parse_map, render
 from maif.envs.gym_view import MAiFGymEnv, register_envs  # importing registers maif/MAiF-v0
 from maif.envs.maif_env import MAiFEnv
 from maif.envs.render import render_env, render_frame, rollout_frames
-from maif.envs.transforms import PreferenceTransform
+from maif.envs.transforms import PreferenceTransform, ShortestPathShaping
 
 __all__ = [
     "ACTION_DELTAS",
@@ -17,6 +17,7 @@ __all__ = [
     "MAiFEnv",
     "MAiFGymEnv",
     "PreferenceTransform",
+    "ShortestPathShaping",
     "direction_maps",
     "distance_maps",
     "instances_from_maps",

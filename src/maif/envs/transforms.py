@@ -1,4 +1,4 @@
-"""TorchRL transforms for MAiF: the linear preference ``omega = (lam, 1 - lam)``.
+"""TorchRL transforms for MAiF: the preference ``omega = (lam, 1 - lam)`` and path shaping.
 
 Example:
     >>> from torchrl.envs import TransformedEnv
@@ -18,7 +18,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite
 from torchrl.envs import Transform
 
-__all__ = ["PreferenceTransform"]
+__all__ = ["PreferenceTransform", "ShortestPathShaping"]
 
 
 class PreferenceTransform(Transform):
@@ -75,3 +75,68 @@ class PreferenceTransform(Transform):
             device=observation_spec.device,
         )
         return observation_spec
+
+
+#: (row, col) deltas of the moves whose direction channels are observation channels 2..5.
+_MOVES = torch.tensor([[-1, 0], [1, 0], [0, -1], [0, 1]])
+
+
+class ShortestPathShaping(Transform):
+    """Adds ``kappa * (d_t - d_{t+1})`` to each agent's path objective (training only).
+
+    ``d`` is the BFS distance to the agent's goal. It is read from the observation the agent
+    acted on: a move along one of its shortest-path channels (2-5 at the centre cell) lowers
+    ``d`` by one, any other move raises it by one (4-neighbour grids are bipartite), a wait or a
+    reverted move keeps it. This is potential-based shaping with ``Phi = -kappa * d`` (Ng et
+    al., 1999): it turns the sparse "reached the goal" signal into a dense one without changing
+    which paths are shortest. It leaves the formation objective alone, and the env's metrics
+    (success, makespan, F) are unaffected; only the reward the learner sees changes.
+
+    Args:
+        kappa: reward per cell of progress (``0.075``, the step cost, makes a shortest-path
+            move free).
+
+    Keyword Args:
+        objective: index of the path objective in the reward vector.
+        reward_key, observation_key, position_key: ``MAiFEnv`` keys.
+
+    Example:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from maif.envs import InstanceGenerator, MAiFEnv
+        >>> inst = InstanceGenerator(12, 3, 2, seed=0).sample(1)
+        >>> env = MAiFEnv(instances=inst, batch_size=[1])
+        >>> env = TransformedEnv(env, ShortestPathShaping(0.075))
+        >>> td = env.reset()
+        >>> td["agents", "action"] = torch.nn.functional.one_hot(torch.tensor([[4, 4]]), 5)
+        >>> env.step(td)["next", "agents", "reward"][..., 0].tolist()  # waits off the goal
+        [[-0.07500000298023224, -0.07500000298023224]]
+    """
+
+    def __init__(
+        self,
+        kappa: float,
+        *,
+        objective: int = 0,
+        reward_key=("agents", "reward"),
+        observation_key=("agents", "observation"),
+        position_key=("agents", "position"),
+    ) -> None:
+        if not kappa >= 0:
+            raise ValueError(f"shaping kappa must be >= 0, got {kappa}")
+        super().__init__(in_keys=[observation_key, position_key], out_keys=[reward_key])
+        self.kappa = float(kappa)
+        self.objective = int(objective)
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase):
+        obs_key, pos_key = self.in_keys
+        obs = tensordict.get(obs_key)
+        c = obs.shape[-1] // 2
+        shortest = obs[..., 2:6, c, c].bool()  # [*B, M, 4]
+        delta = next_tensordict.get(pos_key) - tensordict.get(pos_key)  # [*B, M, 2]
+        moved = delta.abs().sum(-1) > 0
+        along = ((delta.unsqueeze(-2) == _MOVES.to(delta.device)).all(-1) & shortest).any(-1)
+        progress = torch.where(along, 1.0, -1.0) * moved  # d_t - d_{t+1}
+        reward = next_tensordict.get(self.out_keys[0]).clone()
+        reward[..., self.objective] += self.kappa * progress.to(reward.dtype)
+        next_tensordict.set(self.out_keys[0], reward)
+        return next_tensordict

@@ -25,6 +25,7 @@ from maif.modules.keys import (
     ACTION_KEY,
     ACTION_VALUE_KEY,
     CHOSEN_VALUE_KEY,
+    OBSERVATION_KEY,
     PREFERENCE_KEY,
     SCALAR_VALUE_KEY,
 )
@@ -218,7 +219,15 @@ class BoltzmannExploration(_Annealed):
 
 
 class EpsilonGreedy(_Annealed):
-    """Replaces each agent's action with a uniform random one with probability ``epsilon``.
+    """Replaces each agent's action with a random one with probability ``epsilon``.
+
+    The random action is uniform, or, with probability ``guide``, the first shortest-path move
+    at the agent's own cell in action order (up, down, left, right; from the observation's
+    direction channels 2-5), or a wait when no move lowers the distance (on the goal). The fixed
+    order is one convention for the whole team: agents whose goals are a translate of their
+    starts have the same shortest moves in open space, so guided agents move in lockstep and keep
+    the formation. Guided exploration reaches the goals of large maps long before a uniform
+    random walk does; it only changes the behaviour policy, not the Q-learning target.
 
     Args:
         eps_init: initial ``epsilon``.
@@ -227,7 +236,9 @@ class EpsilonGreedy(_Annealed):
 
     Keyword Args:
         schedule: interpolation of ``epsilon``.
+        guide: probability that a random action follows the shortest-path channels.
         action_key: the one-hot action ``[..., A]`` to overwrite.
+        observation_key: the ``[..., 6, L, L]`` observation read when ``guide > 0``.
 
     Example:
         >>> from tensordict import TensorDict
@@ -235,6 +246,11 @@ class EpsilonGreedy(_Annealed):
         >>> td = TensorDict({"agents": TensorDict({"action": a}, [8, 2])}, [8])
         >>> EpsilonGreedy(1.0)(td)["agents", "action"].shape
         torch.Size([8, 2, 5])
+        >>> obs = torch.zeros(8, 2, 6, 9, 9, dtype=torch.uint8)
+        >>> obs[:, :, 3, 4, 4] = obs[:, :, 5, 4, 4] = 1  # down and right are shortest
+        >>> td["agents", "observation"] = obs
+        >>> EpsilonGreedy(1.0, guide=1.0)(td)["agents", "action"].argmax(-1).unique().tolist()
+        [1]
     """
 
     _param = "epsilon"
@@ -246,24 +262,38 @@ class EpsilonGreedy(_Annealed):
         annealing_num_steps: int = 1000,
         *,
         schedule: Literal["linear", "exponential", "cosine"] = "linear",
+        guide: float = 0.0,
         action_key: NestedKey = ACTION_KEY,
+        observation_key: NestedKey = OBSERVATION_KEY,
     ) -> None:
         super().__init__()
-        for e in (eps_init, eps_end):
+        for name, e in (("epsilon", eps_init), ("epsilon", eps_end), ("guide", guide)):
             if e is not None and not 0.0 <= e <= 1.0:
-                raise ValueError(f"epsilon must lie in [0, 1], got {e}")
-        self.in_keys = [action_key]
+                raise ValueError(f"{name} must lie in [0, 1], got {e}")
+        self.guide = float(guide)
+        self.in_keys = [action_key] + ([observation_key] if self.guide > 0 else [])
         self.out_keys = [action_key]
         self._init_schedule(eps_init, eps_end, annealing_num_steps, schedule)
+
+    def _random_action(self, tensordict: TensorDictBase, shape: torch.Size, A: int, device):
+        idx = torch.randint(A, shape, device=device)
+        if self.guide > 0:
+            obs = tensordict.get(self.in_keys[1])
+            c = obs.shape[-1] // 2
+            moves = obs[..., 2:6, c, c]  # up, down, left, right
+            wait = (moves.sum(-1, keepdim=True) == 0).to(moves.dtype)
+            shortest = torch.cat([moves, wait], -1).argmax(-1)  # the first shortest move
+            use = torch.rand(shape, device=device) < self.guide
+            idx = torch.where(use, shortest, idx)
+        return idx
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         if not _explores():
             return tensordict
         action = tensordict.get(self.in_keys[0])
         A = action.shape[-1]
-        rand = torch.nn.functional.one_hot(
-            torch.randint(A, action.shape[:-1], device=action.device), A
-        ).to(action.dtype)
+        idx = self._random_action(tensordict, action.shape[:-1], A, action.device)
+        rand = torch.nn.functional.one_hot(idx, A).to(action.dtype)
         flip = torch.rand(action.shape[:-1], device=action.device) < self.epsilon
         tensordict.set(self.out_keys[0], torch.where(flip.unsqueeze(-1), rand, action))
         return tensordict
@@ -277,6 +307,7 @@ def make_mfq_policy(
     beta_end: float | None = None,
     eps_init: float = 0.1,
     eps_end: float | None = None,
+    guide: float = 0.0,
     annealing_num_steps: int = 1000,
     action_value_key: NestedKey = ACTION_VALUE_KEY,
     preference_key: NestedKey = PREFERENCE_KEY,
@@ -291,6 +322,7 @@ def make_mfq_policy(
         exploration: ``"greedy"`` (evaluation), ``"boltzmann"`` (the paper) or ``"epsilon"``.
         beta_init, beta_end: Boltzmann inverse temperature schedule.
         eps_init, eps_end: epsilon-greedy schedule.
+        guide: share of epsilon-greedy's random actions that follow the shortest-path channels.
         annealing_num_steps: steps of either schedule; the last module's ``step(n)`` advances it.
         action_value_key, preference_key, action_key: keys.
 
@@ -310,7 +342,11 @@ def make_mfq_policy(
             BoltzmannExploration(beta_init, beta_end, annealing_num_steps, action_key=action_key)
         )
     elif exploration == "epsilon":
-        modules.append(EpsilonGreedy(eps_init, eps_end, annealing_num_steps, action_key=action_key))
+        modules.append(
+            EpsilonGreedy(
+                eps_init, eps_end, annealing_num_steps, guide=guide, action_key=action_key
+            )
+        )
     elif exploration != "greedy":
         raise ValueError(
             f"unknown exploration {exploration!r}; choose 'greedy', 'boltzmann' or 'epsilon'"

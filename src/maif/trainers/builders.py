@@ -29,7 +29,7 @@ from torchrl.data import (
 from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.objectives import SoftUpdate
 
-from maif.envs import InstanceGenerator, MAiFEnv, PreferenceTransform
+from maif.envs import InstanceGenerator, MAiFEnv, PreferenceTransform, ShortestPathShaping
 from maif.modules import (
     MFQNetwork,
     MFQStateEncoder,
@@ -97,7 +97,10 @@ def make_env(
         max_steps=env.max_steps,
         device=device,
     )
-    return TransformedEnv(base, PreferenceTransform(lam=lam, seed=seed + 1))
+    out = TransformedEnv(base, PreferenceTransform(lam=lam, seed=seed + 1))
+    if env.shaping > 0:
+        out.append_transform(ShortestPathShaping(env.shaping))
+    return out
 
 
 def make_value_network(model: ModelConfig, fov: int = 9):
@@ -122,6 +125,7 @@ def make_policy(value_network, exploration: ExplorationConfig):
         beta_end=exploration.beta_end,
         eps_init=exploration.eps_init,
         eps_end=exploration.eps_end,
+        guide=exploration.guide,
         annealing_num_steps=exploration.annealing_frames,
     )
 

@@ -50,6 +50,7 @@ class EnvConfig:
     max_steps: int = 256  # truncation horizon
     num_envs: int = 16  # B: envs batched in one MAiFEnv per collector worker
     preference: float | None = None  # fixed lam for training; None samples lam ~ U[0, 1)
+    shaping: float = 0.0  # kappa of ShortestPathShaping (0 = the env's reward as is)
 
 
 @dataclass
@@ -67,6 +68,7 @@ class CurriculumConfig:
     )
     threshold: float = 0.9  # promote when success over the last `window` episodes exceeds it
     window: int = 100  # K: episodes in the success-rate window
+    judge: str = "train"  # train: collected episodes (paper) | eval: the greedy evaluations
 
 
 @dataclass
@@ -104,6 +106,7 @@ class ExplorationConfig:
     beta_end: float = 10.0  # ... after annealing
     eps_init: float = 0.3  # epsilon-greedy start
     eps_end: float = 0.02  # epsilon-greedy end
+    guide: float = 0.0  # share of epsilon's random actions that follow the shortest path
     annealing_frames: int = 200_000  # frames over which beta / epsilon anneal
 
 

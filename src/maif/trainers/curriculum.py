@@ -36,10 +36,19 @@ class Curriculum:
             first.
         threshold: promote when the success rate over the last ``window`` episodes exceeds it.
         window: ``K``, episodes in the window (the window must be full to promote).
+        judge: ``"train"`` (the paper: the collected episodes of the behaviour policy) or
+            ``"eval"`` (the greedy policy's success rate at the trainer's periodic evaluation,
+            :meth:`record_eval`; the right judge when exploration itself solves the level, as
+            guided exploration does).
     """
 
     def __init__(
-        self, levels: Sequence, threshold: float = 0.9, window: int = 100, level: int = 0
+        self,
+        levels: Sequence,
+        threshold: float = 0.9,
+        window: int = 100,
+        level: int = 0,
+        judge: str = "train",
     ) -> None:
         self.levels = [self._pair(lv) for lv in levels]
         if not self.levels:
@@ -48,6 +57,9 @@ class Curriculum:
             raise ValueError(f"curriculum threshold must lie in [0, 1], got {threshold}")
         if window < 1:
             raise ValueError(f"curriculum window must be >= 1, got {window}")
+        if judge not in ("train", "eval"):
+            raise ValueError(f"curriculum judge must be 'train' or 'eval', got {judge!r}")
+        self.judge = judge
         self.threshold = float(threshold)
         self.window = int(window)
         self.level = int(level)
@@ -82,15 +94,27 @@ class Curriculum:
         self._outcomes.extend(outcomes)
         self.episodes += len(outcomes)
         if (
-            self.level + 1 < len(self.levels)
+            self.judge == "train"
             and len(self._outcomes) == self.window
             and self.success_rate > self.threshold
         ):
-            self.level += 1
-            self._outcomes.clear()
-            logger.info("curriculum: promoted to level %d %s", self.level, self.current)
-            return True
+            return self._promote()
         return False
+
+    def record_eval(self, success_rate: float) -> bool:
+        """With ``judge="eval"``: promote when a greedy evaluation's success rate exceeds the
+        threshold; returns ``True`` when this promoted."""
+        if self.judge == "eval" and success_rate > self.threshold:
+            return self._promote()
+        return False
+
+    def _promote(self) -> bool:
+        if self.level + 1 >= len(self.levels):
+            return False
+        self.level += 1
+        self._outcomes.clear()
+        logger.info("curriculum: promoted to level %d %s", self.level, self.current)
+        return True
 
     def state_dict(self) -> dict:
         return {"level": self.level, "outcomes": list(self._outcomes), "episodes": self.episodes}

@@ -106,7 +106,10 @@ class MFCEQTrainer:
         self.target_updater = target_updater or builders.make_target_updater(self.loss, cfg.loss)
         self.homotopy = homotopy or builders.make_homotopy(self.loss, cfg.loss)
         self.curriculum = curriculum or Curriculum(
-            cfg.curriculum.levels, cfg.curriculum.threshold, cfg.curriculum.window
+            cfg.curriculum.levels,
+            cfg.curriculum.threshold,
+            cfg.curriculum.window,
+            judge=cfg.curriculum.judge,
         )
         self.logger = logger if logger is not None else make_logger(cfg, self.out_dir)
         self.collector_factory = collector_factory or self._default_collector
@@ -242,7 +245,8 @@ class MFCEQTrainer:
                     self.logger.log_scalar(k, v, step=self.frames)
         every = self.cfg.eval.every
         if every and self.iteration % every == 0:
-            self.evaluate()
+            rate = self.evaluate()["eval/success_rate"]
+            promoted = self.curriculum.record_eval(rate) or promoted
         if self.cfg.checkpoint_every and self.iteration % self.cfg.checkpoint_every == 0:
             self.save()
         self._call("post_iteration", stats)

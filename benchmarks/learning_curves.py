@@ -1,0 +1,104 @@
+"""Learning curves of a ``maif train`` run, from its CSV logs, as one PNG.
+
+``maif train ... logger.backend=csv`` (the default) writes one CSV per metric under
+``OUT_DIR/logs/<experiment>/scalars/<namespace>/<metric>.csv`` (rows ``frames,value``). This
+script plots the training success rate (behaviour policy), the greedy evaluation success rate,
+the curriculum level, the loss terms and the exploration rate against env frames.
+
+Usage::
+
+    python benchmarks/learning_curves.py runs/default --out benchmarks/results/learning_curves.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import logging
+from pathlib import Path
+
+log = logging.getLogger("benchmarks.learning_curves")
+
+PANELS = (
+    ("success rate", ("train/success_rate", "eval/success_rate")),
+    ("curriculum level", ("train/level",)),
+    ("loss", ("train/l_a", "train/l_b")),
+    ("exploration / zeta", ("train/exploration", "train/zeta")),
+    ("eval makespan / F_avg", ("eval/makespan", "eval/F_avg")),
+)
+
+
+def read_scalars(run_dir: str | Path) -> dict[str, tuple[list[float], list[float]]]:
+    """``{"namespace/metric": (frames, values)}`` of every CSV scalar under a run directory.
+
+    Raises:
+        ValueError: the directory holds no ``scalars/`` CSV files.
+    """
+    files = sorted(Path(run_dir).glob("logs/*/scalars/*/*.csv"))
+    if not files:
+        raise ValueError(f"no CSV scalars under {str(run_dir)!r}/logs/*/scalars/")
+    out = {}
+    for f in files:
+        xs, ys = [], []
+        with open(f, newline="") as fh:
+            for row in csv.reader(fh):
+                if len(row) == 2:
+                    xs.append(float(row[0]))
+                    ys.append(float(row[1]))
+        out[f"{f.parent.name}/{f.stem}"] = (xs, ys)
+    return out
+
+
+def _smooth(ys: list[float], k: int) -> list[float]:
+    if k <= 1:
+        return ys
+    out, acc = [], 0.0
+    for i, y in enumerate(ys):
+        acc += y
+        if i >= k:
+            acc -= ys[i - k]
+        out.append(acc / min(i + 1, k))
+    return out
+
+
+def plot(run_dir: str | Path, out: str | Path, smooth: int = 10) -> Path:
+    """Write the learning-curve figure of ``run_dir`` to ``out`` (PNG); returns ``out``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scalars = read_scalars(run_dir)
+    fig, axes = plt.subplots(len(PANELS), 1, figsize=(8, 2.4 * len(PANELS)), sharex=True)
+    for ax, (title, keys) in zip(axes, PANELS, strict=True):
+        for key in keys:
+            if key in scalars:
+                xs, ys = scalars[key]
+                k = 1 if key.startswith("eval/") or key == "train/level" else smooth
+                ax.plot(xs, _smooth(ys, k), label=key)
+        ax.set_title(title, fontsize=9)
+        ax.grid(alpha=0.3)
+        if ax.lines:
+            ax.legend(fontsize=7)
+    axes[-1].set_xlabel("env frames (one frame = one step of all agents of one env)")
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_dir", help="the out_dir of a maif train run")
+    parser.add_argument("--out", default="benchmarks/results/learning_curves.png")
+    parser.add_argument("--smooth", type=int, default=10, help="moving-average window (points)")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    log.info("wrote %s", plot(args.run_dir, args.out, args.smooth))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
