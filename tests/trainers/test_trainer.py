@@ -255,6 +255,7 @@ def test_shaping_and_guided_exploration_in_the_trainer(tmp_path):
     trainer = MFCEQTrainer(cfg).train()
     assert isinstance(trainer.policy.module[-1], EpsilonGreedy)
     assert trainer.policy.module[-1].guide == 0.5 and trainer.updates > 0
+    assert scalars(tmp_path, "train/exploration")[-1] < cfg.exploration.eps_init  # annealed
     preset = load_config(["experiment=default"])
     assert preset.env.shaping > 0 and preset.exploration.guide > 0
 

@@ -205,7 +205,7 @@ class MFCEQTrainer:
         last = self.policy.module[-1] if hasattr(self.policy, "module") else None
         if last is not None and hasattr(last, "step"):
             last.step(frames)
-            for name in ("beta", "eps"):
+            for name in ("beta", "epsilon"):
                 if hasattr(last, name):
                     return float(getattr(last, name))
         return None
