@@ -1,0 +1,920 @@
+"""The MFC-EQ paper's evaluation (Tables I-IV, Fig. 4) with our MFC-EQ policy and baselines.
+
+Every instance set is written by ``maif generate`` (seeded, DESIGN §1 protocol) into a cache
+directory and read back with :func:`maif.data.load_instances`; every solver is built by
+:func:`maif.evaluation.solvers.make_solver` and run by :func:`maif.evaluation.runner.run_solver`,
+so each plan is validated and scored exactly as ``maif evaluate`` does. The learned policy
+(``mfceq``) plans a whole set in one batched greedy rollout (its ``solve_set``; the runtime per
+instance is the batch wall time over the batch size), the planners (``spp``, ``swarm``, ``jsa``)
+plan instance by instance in ``--workers`` processes.
+
+Each group writes ``paper_<group>.md`` (a markdown table with the paper's numbers beside ours,
+the command line and the machine at the top) and ``paper_<group>.png`` into ``--out``. Means
+(makespan, F_avg, MIX, runtime) are over the successful instances of a row, the success rate is
+over all of them; ``-`` marks a row without any success.
+
+Groups (``--groups``, comma-separated, default all):
+
+- ``table1``: MFC-EQ at omega(lam), lam in {0.1, 0.3, 0.5, 0.7, 0.9}, on 48 x 48, f = 9, M = 16,
+  scored by MIX(0.1) ... MIX(0.9); the minimum of each MIX column is bold and the report says
+  whether MIX(lam) is minimised by the matching preference (paper Table I).
+- ``table2``: L in {32, 48, 64} x M in {10, 20, 30}, f = 9 (the paper does not state f for
+  Table II; see ``benchmarks/results/planners.md``): MFC-EQ (lam 0.5), SPP (lam 0.5),
+  SWARM (w 1.0).
+- ``table3``: L in {32, 48, 64} x f in {7, 9, 11}, M = 16, same solvers. Its (48, 9) set is
+  the set of ``table1`` (same generator arguments, same cache entry), as in the paper, whose
+  Table I row omega(0.5) equals its Table III row (48, 9).
+- ``table4``: dynamic formation on 32 x 32, f = 9, M in {10, 15, ..., 40}, goals switch at
+  t = 30 (``maif generate --dynamic --switch-step 30``), same solvers.
+- ``fig4_small``: trade-off on 20 x 20, f = 3, M = 3, density 0.15: MFC-EQ lam in
+  {0.1, 0.2, ..., 0.9}, SPP lam in {0.1, 0.3, ..., 0.9}, SWARM w in {1.0, 1.1, ..., 1.6},
+  JSA* eps in {1.0, 1.1, ..., 1.8}; at most ``--jsa-num`` instances (all solvers of this
+  setting use the same ones, so their points are comparable).
+- ``fig4_large``: the same on 32 x 32, f = 9, M = 20, without JSA*.
+- ``fig4``: both.
+
+The fig4 plots show makespan (x) against F_avg (y), one mean point per parameter value and one
+series per solver; the paper gives Fig. 4 only as a plot, so there are no paper numbers beside
+those. ``--sweep SOLVER=V1,V2,...`` replaces a solver's parameter values in the fig4 groups
+(``--sweep jsa=`` drops it; ``jsa`` only runs in ``fig4_small``).
+
+The paper's numbers (``PAPER_T1`` ... ``PAPER_T4``) were transcribed from the LaTeX source of
+the paper by a parser of its ``tabular`` rows (``\\textbf`` and ``\\multicolumn`` stripped);
+the SPP / SWARM columns agree with ``benchmarks/planners.py`` (checked by the test). Instance
+sets of ``maif generate`` equal those of ``benchmarks/planners.py`` for the same seed and size.
+
+Time limits: ``--time-limit`` (planners, per instance; the paper: 300 s) and
+``--mfceq-time-limit`` (the paper: 30 s; it is passed to the MFC-EQ solver, whose rollout is
+bounded by its 256 steps instead).
+
+``--quick`` runs 10 instances per setting (5 for the small trade-off setting, JSA* being slow)
+with a 60 s planner limit (SWARM needs ~100 s for the 10 instances of Table IV's M = 40 row
+under it). Measured on one core of the 2-core workspace (``taskset -c 1``, 1 worker, a training
+run on the other core), group by group with a random-initialised model of the ``default``
+experiment (every MFC-EQ episode then runs the full 256 steps, the slowest case): table1 10 s,
+table2 84 s, table3 28 s, table4 156 s, fig4_small 157 s (JSA* 143 s of it), fig4_large 25 s,
+plus about 5 s per instance set for ``maif generate`` on a cold cache (27 sets, ~2 min): about
+10 minutes in all, under 12 with the larger ``paper`` model (its rollouts are ~2x slower).
+Two workers on two free cores shorten the planner part.
+
+Usage::
+
+    python benchmarks/paper_tables.py --quick --checkpoint runs/paper/checkpoints/last.pt
+    python benchmarks/paper_tables.py                         # 100 instances, packaged model
+    python benchmarks/paper_tables.py --groups table1,fig4 --workers 2 --json raw.json
+    python benchmarks/paper_tables.py --groups fig4_small --num 4 \\
+        --sweep mfceq=0.1,0.9 --sweep jsa=1.0 --out /tmp/tables
+
+Without ``--checkpoint`` the model shipped in the package (``maif/checkpoints/mfceq.pt``) is
+used; the script stops with a message when neither exists. A checkpoint is a ``maif train``
+checkpoint file or run directory (``checkpoints/last.pt`` inside it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import platform
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+__all__ = ["GROUPS", "Setting", "instance_set", "main"]
+
+log = logging.getLogger("benchmarks.paper_tables")
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_OUT = REPO / "benchmarks" / "results"
+DEFAULT_CACHE = REPO / "benchmarks" / ".cache" / "instances"
+
+# ---------------------------------------------------------------------------------------------
+# The paper's numbers (MFC-EQ paper, Sec. V). Table I: lam -> (makespan, F_avg, MIX(0.1), MIX(0.3),
+# MIX(0.5), MIX(0.7), MIX(0.9)); the paper gives no success rate there. Tables II-IV:
+# key -> solver -> (success, makespan, F_avg, MIX(0.5)).
+# ---------------------------------------------------------------------------------------------
+PAPER_T1 = {
+    0.1: (106.33, 14.67, 23.84, 42.17, 60.50, 78.83, 97.16),
+    0.3: (101.14, 15.37, 23.95, 41.10, 58.26, 75.41, 92.56),
+    0.5: (98.64, 16.84, 25.02, 41.38, 57.74, 74.10, 90.46),
+    0.7: (96.74, 19.16, 26.92, 42.43, 57.95, 73.47, 88.98),
+    0.9: (96.42, 21.75, 29.22, 44.15, 59.09, 74.02, 88.95),
+}
+PAPER_T2 = {
+    (32, 10): {
+        "mfceq": (1.00, 60.24, 4.35, 32.30),
+        "spp": (1.00, 48.30, 29.79, 39.05),
+        "swarm": (1.00, 59.32, 6.07, 32.70),
+    },
+    (32, 20): {
+        "mfceq": (0.99, 60.38, 10.04, 35.21),
+        "spp": (1.00, 49.03, 32.42, 40.73),
+        "swarm": (0.99, 63.17, 12.38, 37.78),
+    },
+    (32, 30): {
+        "mfceq": (0.90, 54.59, 20.32, 37.46),
+        "spp": (0.79, 51.54, 42.25, 46.90),
+        "swarm": (0.96, 59.09, 20.64, 39.87),
+    },
+    (48, 10): {
+        "mfceq": (0.99, 88.07, 11.05, 49.56),
+        "spp": (1.00, 80.44, 53.91, 67.18),
+        "swarm": (0.99, 98.10, 8.18, 53.14),
+    },
+    (48, 20): {
+        "mfceq": (0.96, 104.28, 21.49, 62.89),
+        "spp": (0.95, 82.07, 70.44, 76.26),
+        "swarm": (0.99, 108.84, 23.70, 66.27),
+    },
+    (48, 30): {
+        "mfceq": (0.88, 107.42, 37.18, 72.30),
+        "spp": (0.74, 84.92, 96.04, 90.48),
+        "swarm": (0.94, 101.52, 36.30, 68.91),
+    },
+    (64, 10): {
+        "mfceq": (0.99, 137.14, 16.43, 76.79),
+        "spp": (1.00, 113.38, 97.92, 105.65),
+        "swarm": (0.99, 144.54, 15.00, 79.77),
+    },
+    (64, 20): {
+        "mfceq": (0.93, 141.26, 28.34, 84.80),
+        "spp": (1.00, 114.56, 113.52, 114.04),
+        "swarm": (0.97, 156.03, 33.24, 94.64),
+    },
+    (64, 30): {
+        "mfceq": (0.90, 145.51, 61.43, 103.47),
+        "spp": (0.22, 115.59, 107.64, 111.62),
+        "swarm": (0.98, 142.65, 57.31, 99.98),
+    },
+}
+PAPER_T3 = {
+    (32, 7): {
+        "mfceq": (0.97, 68.30, 9.06, 38.68),
+        "spp": (0.94, 53.81, 44.66, 49.24),
+        "swarm": (1.00, 66.40, 12.37, 39.39),
+    },
+    (32, 9): {
+        "mfceq": (1.00, 67.33, 8.72, 38.03),
+        "spp": (1.00, 48.56, 29.34, 38.95),
+        "swarm": (1.00, 63.20, 9.10, 36.15),
+    },
+    (32, 11): {
+        "mfceq": (1.00, 55.12, 8.32, 31.72),
+        "spp": (1.00, 44.18, 20.80, 32.49),
+        "swarm": (1.00, 57.75, 7.03, 32.39),
+    },
+    (48, 7): {
+        "mfceq": (0.87, 107.37, 22.40, 64.89),
+        "spp": (0.98, 86.26, 82.85, 84.56),
+        "swarm": (1.00, 110.94, 19.84, 65.39),
+    },
+    (48, 9): {
+        "mfceq": (0.93, 98.64, 16.84, 57.74),
+        "spp": (0.93, 81.49, 65.74, 73.62),
+        "swarm": (0.96, 109.67, 21.03, 65.35),
+    },
+    (48, 11): {
+        "mfceq": (1.00, 97.26, 14.08, 55.67),
+        "spp": (1.00, 77.06, 60.65, 68.86),
+        "swarm": (1.00, 105.06, 15.12, 60.09),
+    },
+    (64, 7): {
+        "mfceq": (0.96, 138.84, 55.42, 97.13),
+        "spp": (0.87, 118.64, 115.38, 117.01),
+        "swarm": (0.99, 155.36, 31.07, 93.22),
+    },
+    (64, 9): {
+        "mfceq": (0.96, 133.92, 33.20, 83.56),
+        "spp": (1.00, 113.87, 108.57, 111.22),
+        "swarm": (1.00, 153.33, 25.95, 89.64),
+    },
+    (64, 11): {
+        "mfceq": (1.00, 131.08, 27.75, 79.42),
+        "spp": (1.00, 109.43, 97.68, 103.56),
+        "swarm": (0.95, 149.61, 23.02, 86.32),
+    },
+}
+PAPER_T4 = {
+    10: {
+        "mfceq": (0.96, 56.33, 104.61, 80.47),
+        "spp": (1.00, 48.19, 127.90, 88.05),
+        "swarm": (0.98, 59.00, 172.40, 115.70),
+    },
+    15: {
+        "mfceq": (1.00, 57.56, 114.33, 85.95),
+        "spp": (1.00, 48.29, 132.71, 90.50),
+        "swarm": (1.00, 63.85, 210.82, 137.34),
+    },
+    20: {
+        "mfceq": (1.00, 59.07, 118.42, 88.75),
+        "spp": (0.97, 49.64, 141.18, 95.41),
+        "swarm": (1.00, 63.60, 208.28, 135.94),
+    },
+    25: {
+        "mfceq": (1.00, 61.29, 123.20, 92.25),
+        "spp": (0.72, 50.56, 149.61, 100.09),
+        "swarm": (1.00, 62.58, 204.33, 133.46),
+    },
+    30: {
+        "mfceq": (0.93, 62.50, 129.74, 96.12),
+        "spp": (0.90, 50.00, 146.82, 98.41),
+        "swarm": (0.98, 59.31, 187.08, 123.20),
+    },
+    35: {
+        "mfceq": (0.87, 64.71, 133.07, 98.89),
+        "spp": (0.48, 51.75, 163.40, 107.58),
+        "swarm": (0.94, 57.87, 189.64, 123.76),
+    },
+    40: {
+        "mfceq": (0.74, 65.29, 137.33, 101.31),
+        "spp": (0.25, 52.68, 168.64, 110.66),
+        "swarm": (0.81, 54.12, 165.05, 109.59),
+    },
+}
+
+MIX_LAMBDAS = (0.1, 0.3, 0.5, 0.7, 0.9)
+#: solver -> the option its parameter is passed as
+PARAM = {"mfceq": "preference", "spp": "lam", "swarm": "w", "jsa": "epsilon"}
+LABEL = {"mfceq": "MFC-EQ", "spp": "SPP", "swarm": "SWARM", "jsa": "JSA*"}
+PARAM_LABEL = {"mfceq": "lam", "spp": "lam", "swarm": "w", "jsa": "eps"}
+#: Tables II-IV: one parameter per solver (paper Sec. V-D)
+TABLE_SOLVERS = (("mfceq", 0.5), ("spp", 0.5), ("swarm", 1.0))
+COLORS = {"mfceq": "tab:red", "spp": "tab:blue", "swarm": "tab:green", "jsa": "tab:purple"}
+
+
+def _steps(lo: float, hi: float, step: float) -> tuple[float, ...]:
+    n = round((hi - lo) / step)
+    return tuple(round(lo + k * step, 2) for k in range(n + 1))
+
+
+#: Fig. 4 sweeps: group -> solver -> parameter values
+SWEEPS: dict[str, dict[str, tuple[float, ...]]] = {
+    "fig4_small": {
+        "mfceq": _steps(0.1, 0.9, 0.1),
+        "spp": MIX_LAMBDAS,
+        "swarm": _steps(1.0, 1.6, 0.1),
+        "jsa": _steps(1.0, 1.8, 0.1),
+    },
+    "fig4_large": {
+        "mfceq": _steps(0.1, 0.9, 0.1),
+        "spp": MIX_LAMBDAS,
+        "swarm": _steps(1.0, 1.6, 0.1),
+    },
+}
+
+GROUPS = ("table1", "table2", "table3", "table4", "fig4_small", "fig4_large")
+ALIASES = {"all": GROUPS, "fig4": ("fig4_small", "fig4_large")}
+
+
+@dataclass(frozen=True)
+class Setting:
+    """The ``maif generate`` arguments of one instance set.
+
+    Example:
+        >>> Setting(32, 9, 10, dynamic=True).cache_name(num=10, seed=0)
+        'L32_f9_M10_d0.1_switch30_n10_s0'
+    """
+
+    map_size: int
+    formation_size: int
+    num_agents: int
+    density: float = 0.1
+    dynamic: bool = False
+    switch_step: int = 30
+
+    def cache_name(self, num: int, seed: int) -> str:
+        dyn = f"_switch{self.switch_step}" if self.dynamic else ""
+        return (
+            f"L{self.map_size}_f{self.formation_size}_M{self.num_agents}_d{self.density:g}"
+            f"{dyn}_n{num}_s{seed}"
+        )
+
+    def generate_args(self, num: int, seed: int, out: Path) -> list[str]:
+        args = [
+            "generate",
+            f"--map-size={self.map_size}",
+            f"--formation-size={self.formation_size}",
+            f"--agents={self.num_agents}",
+            f"--num={num}",
+            f"--density={self.density:g}",
+            f"--seed={seed}",
+        ]
+        if self.dynamic:
+            args += ["--dynamic", f"--switch-step={self.switch_step}"]
+        return [*args, f"--out={out}"]
+
+    def describe(self) -> str:
+        s = f"{self.map_size} x {self.map_size}, f = {self.formation_size}, M = {self.num_agents}"
+        if self.density != 0.1:
+            s += f", density {self.density:g}"
+        if self.dynamic:
+            s += f", formation switch at t = {self.switch_step}"
+        return s
+
+
+def instance_set(setting: Setting, num: int, seed: int, cache: Path):
+    """The instance set of ``setting``: from the cache, else written there by ``maif generate``.
+
+    The command runs in a subprocess (``python -m maif.cli generate ...``, the ``maif`` entry
+    point) into a temporary directory that is renamed when complete, so an interrupted run never
+    leaves a partial set behind.
+    """
+    from maif.data import load_instances
+
+    path = Path(cache) / setting.cache_name(num, seed)
+    if path.is_dir():
+        try:
+            td = load_instances(path)
+        except ValueError as err:
+            log.warning("cached set %s is unreadable (%s); regenerating", path, err)
+        else:
+            if tuple(td["starts"].shape[:2]) == (num, setting.num_agents):
+                return td
+            log.warning("cached set %s has the wrong shape; regenerating", path)
+    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.parent.mkdir(parents=True, exist_ok=True)
+    cmd = [sys.executable, "-m", "maif.cli", *setting.generate_args(num, seed, tmp)]
+    log.info("generating %s: maif %s", path.name, shlex.join(cmd[3:]))
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise RuntimeError(f"{shlex.join(cmd)} failed ({proc.returncode}):\n{proc.stderr}")
+    shutil.rmtree(path, ignore_errors=True)
+    os.replace(tmp, path)
+    return load_instances(path)
+
+
+# ------------------------------------------------------------------------------ evaluation
+
+
+def evaluate(name: str, param: float, td, args) -> dict:
+    """Run one solver at one parameter value on a set; the summary plus the per-instance rows."""
+    from maif.evaluation.runner import run_solver
+    from maif.evaluation.solvers import make_solver
+
+    opts = {PARAM[name]: param}
+    if name == "mfceq":
+        opts.update(
+            checkpoint=args.checkpoint, device=args.device, time_limit_s=args.mfceq_time_limit
+        )
+    else:
+        opts["time_limit_s"] = args.time_limit
+    solver = make_solver(name, **opts)
+    t0 = time.perf_counter()
+    res = run_solver(solver, td, workers=args.workers, progress=False)
+    summary = res.summary
+    summary["wall_s"] = time.perf_counter() - t0
+    log.info(
+        "%s %s=%g on %d: success %.2f, makespan %s, F_avg %s (%.1f s)",
+        name,
+        PARAM_LABEL[name],
+        param,
+        td.shape[0],
+        summary["success_rate"],
+        fmt(summary["makespan"]),
+        fmt(summary["F_avg"]),
+        summary["wall_s"],
+    )
+    return {"solver": name, "param": param, "summary": summary, "rows": res.rows}
+
+
+# ------------------------------------------------------------------------------ markdown
+
+
+def fmt(x, nd: int = 2) -> str:
+    return "-" if x is None else f"{x:.{nd}f}"
+
+
+def ours_cells(s: dict) -> list[str]:
+    return [
+        fmt(s["success_rate"]),
+        fmt(s["makespan"]),
+        fmt(s["F_avg"]),
+        fmt(s["MIX(0.5)"]),
+        fmt(s["runtime_s"], 3),
+    ]
+
+
+OURS_HEAD = ["success", "makespan", "F_avg", "MIX(0.5)", "runtime s"]
+PAPER_HEAD = ["paper success", "paper makespan", "paper F_avg", "paper MIX(0.5)"]
+
+
+def md_table(head: list[str], rows: list[list[str]]) -> list[str]:
+    return [
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+        *("| " + " | ".join(r) + " |" for r in rows),
+    ]
+
+
+def machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            model = next((ln.split(":", 1)[1].strip() for ln in fh if "model name" in ln), "")
+    except OSError:
+        model = ""
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    name = f"{model} ({cpu})" if model and model != cpu else cpu
+    import torch
+
+    return (
+        f"{name}, {os.cpu_count()} CPUs ({usable} usable by this process), "
+        f"Python {platform.python_version()}, torch {torch.__version__}"
+    )
+
+
+def git_revision() -> str:
+    try:
+        rev = subprocess.run(
+            ["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(REPO), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return rev + (" (uncommitted changes)" if dirty else "")
+
+
+def header(title: str, args, num: int) -> list[str]:
+    lines = [
+        f"# {title}",
+        "",
+        f"Command: `{args.command}`",
+        "",
+        f"Machine: {args.machine}. maif revision {args.revision}.",
+        "",
+        f"MFC-EQ checkpoint: `{args.checkpoint}` ({args.checkpoint_info}).",
+        "",
+        f"Instances: `maif generate`, seed {args.seed}, {num} per setting. "
+        f"Planners: {args.time_limit:g} s per instance, {args.workers} worker(s); "
+        f"MFC-EQ: {args.mfceq_time_limit:g} s limit (the rollout stops at 256 steps), one "
+        "batched greedy rollout per set on "
+        f"{args.device} (runtime per instance = batch wall time / instances). "
+        "Every plan is validated as in `maif evaluate`.",
+        "",
+        "**Means over the successful instances** of each row (makespan, F_avg, MIX, runtime); "
+        "success rate over all instances; `-`: no successful instance.",
+        "",
+    ]
+    return lines
+
+
+# ------------------------------------------------------------------------------ groups
+
+
+def _argmin(values: list[float | None]) -> int | None:
+    ok = [(v, k) for k, v in enumerate(values) if v is not None]
+    return min(ok)[1] if ok else None
+
+
+def table1_body(summaries: list[dict]) -> tuple[list[str], list[bool | None]]:
+    """Table I's markdown rows (one summary per preference of :data:`MIX_LAMBDAS`) and, per
+    MIX(lam) column, whether omega(lam) minimises it (``None``: no row with a success).
+
+    Example:
+        >>> rows = [{"success_rate": 1.0, "makespan": 10.0 - k, "F_avg": 1.0 + k,
+        ...          "runtime_s": 0.1, **{f"MIX({l:g})": l * (10 - k) + (1 - l) * (1 + k)
+        ...                               for l in MIX_LAMBDAS}} for k in range(5)]
+        >>> lines, minimised = table1_body(rows)
+        >>> minimised
+        [True, False, False, False, True]
+        >>> lines[-1].split('? ')[1][:20]
+        '2 of 5: MIX(0.1): ye'
+    """
+    mix_cols = [f"MIX({lam:g})" for lam in MIX_LAMBDAS]
+    ours_min = [_argmin([s[c] for s in summaries]) for c in mix_cols]
+    paper_min = [_argmin([PAPER_T1[lam][2 + j] for lam in MIX_LAMBDAS]) for j in range(5)]
+    head = ["omega(lam)", "success", "makespan", "F_avg", *mix_cols, "runtime s"]
+    head += ["paper makespan", "paper F_avg", *(f"paper {c}" for c in mix_cols)]
+    rows = []
+    for k, (lam, s) in enumerate(zip(MIX_LAMBDAS, summaries, strict=True)):
+        mix = [fmt(s[c]) for c in mix_cols]
+        mix = [f"**{v}**" if ours_min[j] == k else v for j, v in enumerate(mix)]
+        p = PAPER_T1[lam]
+        pmix = [f"**{p[2 + j]:.2f}**" if paper_min[j] == k else f"{p[2 + j]:.2f}" for j in range(5)]
+        rows.append(
+            [
+                f"{lam:g}",
+                fmt(s["success_rate"]),
+                fmt(s["makespan"]),
+                fmt(s["F_avg"]),
+                *mix,
+                fmt(s["runtime_s"], 3),
+                fmt(p[0]),
+                fmt(p[1]),
+                *pmix,
+            ]
+        )
+    minimised: list[bool | None] = []
+    verdict = []
+    for j, lam in enumerate(MIX_LAMBDAS):
+        k = ours_min[j]
+        minimised.append(None if k is None else MIX_LAMBDAS[k] == lam)
+        if k is None:
+            verdict.append(f"MIX({lam:g}): no successful row")
+        elif minimised[-1]:
+            verdict.append(f"MIX({lam:g}): yes")
+        else:
+            verdict.append(f"MIX({lam:g}): no, omega({MIX_LAMBDAS[k]:g})")
+    lines = [
+        *md_table(head, rows),
+        "",
+        "Is MIX(lam) minimised by the matching preference omega(lam)? "
+        f"{sum(m is True for m in minimised)} of {len(MIX_LAMBDAS)}: "
+        + "; ".join(verdict)
+        + ". (Paper: 5 of 5.)",
+    ]
+    return lines, minimised
+
+
+def run_table1(args, records: list[dict]) -> tuple[list[str], dict]:
+    setting = Setting(48, 9, 16)
+    td = instance_set(setting, args.num, args.seed, args.cache)
+    res = []
+    for lam in MIX_LAMBDAS:
+        r = evaluate("mfceq", lam, td, args)
+        records.append({"group": "table1", "setting": asdict(setting), **r})
+        res.append(r)
+    body, _ = table1_body([r["summary"] for r in res])
+    lines = header(
+        "Paper Table I: MFC-EQ with different preferences, scored by MIX(lam)", args, args.num
+    )
+    lines += [
+        f"### {setting.describe()}",
+        "",
+        "Bold: the minimum of each MIX column (ours: among the rows with a success; the "
+        "paper's bold entries are its diagonal). The paper reports no success rate for Table I.",
+        "",
+        *body,
+    ]
+    return lines, {"kind": "table1", "res": res, "title": f"Table I, {setting.describe()}"}
+
+
+def table_settings(group: str) -> tuple[str, str, list[tuple[tuple, Setting]], dict]:
+    if group == "table2":
+        items = [((L, M), Setting(L, 9, M)) for L in (32, 48, 64) for M in (10, 20, 30)]
+        return "Paper Table II: numbers of agents (f = 9)", "(L, M)", items, PAPER_T2
+    if group == "table3":
+        items = [((L, f), Setting(L, f, 16)) for L in (32, 48, 64) for f in (7, 9, 11)]
+        return "Paper Table III: formation sizes (M = 16)", "(L, f)", items, PAPER_T3
+    if group == "table4":
+        items = [
+            (M, Setting(32, 9, M, dynamic=True, switch_step=30))
+            for M in (10, 15, 20, 25, 30, 35, 40)
+        ]
+        title = "Paper Table IV: dynamic formation (32 x 32, f = 9, switch at t = 30)"
+        return title, "M", items, PAPER_T4
+    raise ValueError(group)
+
+
+def run_table(group: str, args, records: list[dict]) -> tuple[list[str], dict]:
+    title, key_name, items, paper = table_settings(group)
+    rows, points = [], []
+    for key, setting in items:
+        td = instance_set(setting, args.num, args.seed, args.cache)
+        for name, param in TABLE_SOLVERS:
+            r = evaluate(name, param, td, args)
+            records.append({"group": group, "setting": asdict(setting), "key": str(key), **r})
+            p = paper[key][name]
+            rows.append(
+                [
+                    str(key),
+                    f"{LABEL[name]} ({PARAM_LABEL[name]} {param:g})",
+                    *ours_cells(r["summary"]),
+                    *(fmt(v) for v in p),
+                ]
+            )
+            points.append((str(key), name, r["summary"], p))
+    lines = header(title, args, args.num)
+    lines += [
+        f"Settings: {items[0][1].describe()} ... {items[-1][1].describe()}; "
+        "MFC-EQ lam = 0.5, SPP lam = 0.5, SWARM w = 1.0 (the paper's).",
+        "",
+        *md_table([key_name, "solver", *OURS_HEAD, *PAPER_HEAD], rows),
+    ]
+    return lines, {"kind": "table", "points": points, "title": title, "key_name": key_name}
+
+
+def run_fig4(group: str, args, records: list[dict]) -> tuple[list[str], dict]:
+    small = group == "fig4_small"
+    setting = Setting(20, 3, 3, density=0.15) if small else Setting(32, 9, 20)
+    num = min(args.num, args.jsa_num) if small else args.num
+    td = instance_set(setting, num, args.seed, args.cache)
+    sweeps = {k: args.sweep.get(k, v) for k, v in SWEEPS[group].items()}
+    sweeps = {k: v for k, v in sweeps.items() if v}  # `--sweep NAME=` drops a solver
+    series: dict[str, list[tuple[float, dict]]] = {}
+    rows = []
+    for name, values in sweeps.items():
+        for param in values:
+            r = evaluate(name, param, td, args)
+            records.append({"group": group, "setting": asdict(setting), **r})
+            series.setdefault(name, []).append((param, r["summary"]))
+            rows.append(
+                [LABEL[name], f"{PARAM_LABEL[name]} = {param:g}", *ours_cells(r["summary"])]
+            )
+    which = "small" if small else "large"
+    lines = header(f"Paper Fig. 4 ({which}): makespan / formation trade-off", args, num)
+    lines += [
+        f"### {setting.describe()}",
+        "",
+        "One row per parameter value: the mean point over the successful instances (plotted in "
+        f"`paper_{group}.png`, makespan on x, F_avg on y). The paper gives Fig. 4 only as a "
+        "plot, so there are no paper numbers here."
+        + (
+            f" All solvers of this setting run on the same {num} instances (`--jsa-num` caps "
+            "them: JSA* is slow)."
+            if small
+            else ""
+        ),
+        "",
+        *md_table(["solver", "param", *OURS_HEAD], rows),
+    ]
+    title = f"Fig. 4 ({which}): {setting.describe()}, {num} instances"
+    return lines, {"kind": "fig4", "series": series, "title": title}
+
+
+# ------------------------------------------------------------------------------ plots
+
+
+def plot(spec: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if spec["kind"] == "fig4":
+        fig, ax = plt.subplots(figsize=(6.4, 4.8))
+        for name, pts in spec["series"].items():
+            xy = [(p, s["makespan"], s["F_avg"]) for p, s in pts if s["makespan"] is not None]
+            label = f"{LABEL[name]} ({PARAM_LABEL[name]})"
+            if not xy:
+                ax.plot([], [], "o-", color=COLORS[name], label=f"{label}: no success")
+                continue
+            ax.plot(
+                [x for _, x, _ in xy],
+                [y for *_, y in xy],
+                "o-",
+                color=COLORS[name],
+                label=label,
+                markersize=4,
+            )
+            for p, x, y in xy:
+                ax.annotate(
+                    f"{p:g}",
+                    (x, y),
+                    fontsize=6,
+                    xytext=(2, 2),
+                    textcoords="offset points",
+                    color=COLORS[name],
+                )
+        ax.set_xlabel("makespan (mean over successes)")
+        ax.set_ylabel("F_avg (mean over successes)")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    elif spec["kind"] == "table1":
+        fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.5))
+        ours = [(r["param"], r["summary"]) for r in spec["res"]]
+        xy = [(p, s["makespan"], s["F_avg"]) for p, s in ours if s["makespan"] is not None]
+        if xy:
+            a1.plot(
+                [x for _, x, _ in xy],
+                [y for *_, y in xy],
+                "o-",
+                color=COLORS["mfceq"],
+                label="MFC-EQ (ours)",
+            )
+            for p, x, y in xy:
+                a1.annotate(f"{p:g}", (x, y), fontsize=7, xytext=(2, 2), textcoords="offset points")
+        else:
+            a1.plot([], [], "o-", color=COLORS["mfceq"], label="MFC-EQ (ours): no success")
+        px = [PAPER_T1[lam][0] for lam in MIX_LAMBDAS]
+        py = [PAPER_T1[lam][1] for lam in MIX_LAMBDAS]
+        a1.plot(px, py, "s--", color="gray", mfc="none", label="MFC-EQ (paper)")
+        for lam, x, y in zip(MIX_LAMBDAS, px, py, strict=True):
+            a1.annotate(
+                f"{lam:g}",
+                (x, y),
+                fontsize=7,
+                xytext=(2, 2),
+                textcoords="offset points",
+                color="gray",
+            )
+        a1.set_xlabel("makespan")
+        a1.set_ylabel("F_avg")
+        a1.set_title("omega(lam): mean points", fontsize=9)
+        a1.legend(fontsize=8)
+        a1.grid(alpha=0.3)
+        # right: each MIX(lam') column minus its minimum over the preferences; a row at 0 is
+        # the column's minimiser (Table I's claim: omega(lam) is at 0 in the MIX(lam) column)
+        cmap = plt.get_cmap("viridis")
+        cols = [f"MIX({lam:g})" for lam in MIX_LAMBDAS]
+        ours_best = [min((s[c] for _, s in ours if s[c] is not None), default=None) for c in cols]
+        paper_best = [min(PAPER_T1[lam][2 + j] for lam in MIX_LAMBDAS) for j in range(5)]
+        for k, (p, s) in enumerate(ours):
+            color = cmap(k / max(len(ours) - 1, 1))
+            gaps = [
+                (lam, s[c] - b)
+                for lam, c, b in zip(MIX_LAMBDAS, cols, ours_best, strict=True)
+                if s[c] is not None
+            ]
+            if gaps:
+                a2.plot(*zip(*gaps, strict=True), "o-", color=color, label=f"omega({p:g}) ours")
+            a2.plot(
+                MIX_LAMBDAS,
+                [PAPER_T1[p][2 + j] - paper_best[j] for j in range(5)],
+                "s:",
+                color=color,
+                mfc="none",
+                label=f"omega({p:g}) paper",
+            )
+        a2.set_xlabel("lam of the MIX(lam) column")
+        a2.set_ylabel("MIX(lam) - column minimum")
+        a2.set_title("gap to the best preference per MIX column (0: minimiser)", fontsize=9)
+        a2.legend(fontsize=6, ncol=2)
+        a2.grid(alpha=0.3)
+    else:
+        metrics = [
+            ("success rate", "success_rate", 0),
+            ("makespan", "makespan", 1),
+            ("F_avg", "F_avg", 2),
+            ("MIX(0.5)", "MIX(0.5)", 3),
+        ]
+        keys = list(dict.fromkeys(k for k, *_ in spec["points"]))
+        fig, axes = plt.subplots(2, 2, figsize=(11, 8))
+        for ax, (title, col, j) in zip(axes.flat, metrics, strict=True):
+            for name, _ in TABLE_SOLVERS:
+                pts = [(keys.index(k), s[col], p[j]) for k, n, s, p in spec["points"] if n == name]
+                xs = [x for x, y, _ in pts if y is not None]
+                ax.plot(
+                    xs,
+                    [y for _, y, _ in pts if y is not None],
+                    "o-",
+                    color=COLORS[name],
+                    label=f"{LABEL[name]} ours",
+                )
+                ax.plot(
+                    [x for x, *_ in pts],
+                    [q for *_, q in pts],
+                    "s--",
+                    color=COLORS[name],
+                    mfc="none",
+                    alpha=0.6,
+                    label=f"{LABEL[name]} paper",
+                )
+            ax.set_xticks(range(len(keys)), keys, rotation=60, fontsize=7)
+            ax.set_xlabel(spec["key_name"], fontsize=8)
+            ax.set_title(title, fontsize=9)
+            ax.grid(alpha=0.3)
+        axes[0, 0].legend(fontsize=7)
+    fig.suptitle(
+        spec["title"] + " (solid: ours, dashed: paper)" * (spec["kind"] != "fig4"), fontsize=10
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ------------------------------------------------------------------------------ main
+
+
+def parse_sweep(items: list[str]) -> dict[str, tuple[float, ...]]:
+    out: dict[str, tuple[float, ...]] = {}
+    for item in items:
+        name, sep, values = item.partition("=")
+        if not sep or name not in PARAM:
+            raise ValueError(f"--sweep wants SOLVER=V1,V2,... with SOLVER in {list(PARAM)}")
+        out[name] = tuple(float(v) for v in values.split(",") if v.strip())
+    return out
+
+
+def parse_groups(text: str) -> list[str]:
+    out: list[str] = []
+    for g in (g.strip() for g in text.split(",")):
+        if not g:
+            continue
+        if g not in GROUPS and g not in ALIASES:
+            raise ValueError(f"unknown group {g!r}; groups: {', '.join(GROUPS)}, fig4, all")
+        out += [x for x in ALIASES.get(g, (g,)) if x not in out]
+    return out
+
+
+def checkpoint_info(path: Path) -> str:
+    from maif.trainers.checkpoint import read_checkpoint
+
+    c = read_checkpoint(path).get("counters", {})
+    return f"{c.get('frames', '?')} frames, {c.get('updates', '?')} updates"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the groups and write ``paper_<group>.md`` / ``.png``; returns the exit code."""
+    from maif.trainers.checkpoint import resolve_checkpoint
+    from maif.trainers.solver import PACKAGED_CHECKPOINT
+
+    p = argparse.ArgumentParser(
+        prog="benchmarks/paper_tables.py",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--groups", default="all", help="comma-separated: " + ", ".join(GROUPS) + ", fig4, all"
+    )
+    p.add_argument("--checkpoint", default=None, help="MFC-EQ checkpoint (packaged model)")
+    p.add_argument("--quick", action="store_true", help="10 instances (5 small trade-off), 60 s")
+    p.add_argument("--num", type=int, default=None, help="instances per setting (100)")
+    p.add_argument("--jsa-num", type=int, default=None, help="cap on the small setting (100)")
+    p.add_argument("--seed", type=int, default=0, help="maif generate --seed (0)")
+    default_workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=default_workers,
+        help=f"planner processes ({default_workers}: the usable CPUs)",
+    )
+    p.add_argument(
+        "--time-limit",
+        type=float,
+        default=None,
+        help="planner seconds per instance (300; --quick: 60)",
+    )
+    p.add_argument("--mfceq-time-limit", type=float, default=30.0, help="MFC-EQ seconds (30)")
+    p.add_argument("--device", default="cpu", help="MFC-EQ device (cpu)")
+    p.add_argument(
+        "--sweep",
+        action="append",
+        default=[],
+        metavar="SOLVER=V1,V2",
+        help="replace a fig4 sweep's values (repeatable; empty drops the solver)",
+    )
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output directory")
+    p.add_argument("--cache", type=Path, default=DEFAULT_CACHE, help="instance-set cache")
+    p.add_argument("--json", type=Path, default=None, help="also dump every raw result here")
+    args = p.parse_args(argv)
+    try:
+        groups = parse_groups(args.groups)
+        args.sweep = parse_sweep(args.sweep)
+    except ValueError as err:
+        p.error(str(err))
+    args.num = args.num or (10 if args.quick else 100)
+    args.jsa_num = args.jsa_num or (5 if args.quick else 100)
+    if args.time_limit is None:
+        args.time_limit = 60.0 if args.quick else 300.0
+    if min(args.num, args.jsa_num, args.workers) < 1:
+        p.error("--num, --jsa-num and --workers must be >= 1")
+    ckpt = args.checkpoint or PACKAGED_CHECKPOINT
+    try:
+        args.checkpoint = str(resolve_checkpoint(ckpt))
+        args.checkpoint_info = checkpoint_info(Path(args.checkpoint))
+    except ValueError as err:
+        hint = (
+            f"no --checkpoint given and the packaged model {PACKAGED_CHECKPOINT} is missing; "
+            "train one (maif train experiment=paper out_dir=DIR) and pass --checkpoint DIR"
+            if args.checkpoint is None
+            else str(err)
+        )
+        p.error(f"MFC-EQ checkpoint: {hint}")
+    args.command = shlex.join(
+        ["python", "benchmarks/paper_tables.py", *(sys.argv[1:] if argv is None else argv)]
+    )
+    args.machine = machine()
+    args.revision = git_revision()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", stream=sys.stderr)
+    args.out.mkdir(parents=True, exist_ok=True)
+    records: list[dict] = []
+    t_all = time.perf_counter()
+    for group in groups:
+        t0 = time.perf_counter()
+        log.info("group %s", group)
+        if group == "table1":
+            lines, spec = run_table1(args, records)
+        elif group.startswith("table"):
+            lines, spec = run_table(group, args, records)
+        else:
+            lines, spec = run_fig4(group, args, records)
+        lines += ["", f"Wall time of this group: {time.perf_counter() - t0:.0f} s.", ""]
+        md = args.out / f"paper_{group}.md"
+        md.write_text("\n".join(lines))
+        plot(spec, args.out / f"paper_{group}.png")
+        log.info("wrote %s and %s\n%s", md, md.with_suffix(".png").name, "\n".join(lines))
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(records, indent=1, default=str))
+    log.info("all groups: %.0f s", time.perf_counter() - t_all)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,96 @@
+"""``benchmarks/paper_tables.py``: the paper's numbers, and one tiny end-to-end run."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from benchmarks import paper_tables as pt
+from benchmarks import planners
+from maif.trainers.cli import train_main
+
+
+def test_paper_numbers_agree_with_the_planner_benchmark_and_themselves():
+    for ours, ref in (
+        (pt.PAPER_T2, planners.PAPER_T2),
+        (pt.PAPER_T3, planners.PAPER_T3),
+        (pt.PAPER_T4, planners.PAPER_T4),
+    ):
+        assert ours.keys() == ref.keys()
+        for key, (spp, swarm) in ref.items():
+            assert ours[key]["spp"] == spp and ours[key]["swarm"] == swarm
+            for success, makespan, f_avg, mix in ours[key].values():
+                assert 0 <= success <= 1 and abs((makespan + f_avg) / 2 - mix) < 0.011
+    for lam, (makespan, f_avg, *mix) in pt.PAPER_T1.items():
+        assert mix == pytest.approx(
+            [x * makespan + (1 - x) * f_avg for x in pt.MIX_LAMBDAS], abs=0.011
+        )
+        # each MIX(lam) column of the paper's Table I is minimised by omega(lam)
+        column = pt.MIX_LAMBDAS.index(lam)
+        assert mix[column] == min(pt.PAPER_T1[other][2 + column] for other in pt.MIX_LAMBDAS)
+    # Table I's omega(0.5) row is Table III's (48 x 48, f = 9) MFC-EQ row
+    assert pt.PAPER_T3[(48, 9)]["mfceq"][1:] == (*pt.PAPER_T1[0.5][:2], pt.PAPER_T1[0.5][4])
+
+
+def test_missing_checkpoint_is_a_clear_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as err:
+        pt.main(["--checkpoint", str(tmp_path / "nope.pt"), "--out", str(tmp_path)])
+    assert err.value.code == 2
+    assert "MFC-EQ checkpoint" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
+
+def _table(md: str) -> tuple[list[str], list[list[str]]]:
+    lines = [ln for ln in md.splitlines() if ln.startswith("|")]
+    split = [[c.strip() for c in ln.strip("|").split("|")] for ln in lines]
+    return split[0], split[2:]
+
+
+@pytest.mark.slow
+def test_fig4_small_end_to_end_with_a_tiny_model(tmp_path):
+    run = tmp_path / "run"
+    argv = ["experiment=smoke", f"out_dir={run}", "progress=false", "eval.every=0"]
+    assert train_main([*argv, "collector.total_frames=128"]) == 0
+    out, raw = tmp_path / "results", tmp_path / "raw.json"
+    args = ["--groups", "fig4_small", "--num", "2", "--workers", "1", "--checkpoint", str(run)]
+    args += ["--sweep", "mfceq=0.1,0.9", "--sweep", "spp=0.5", "--sweep", "swarm=1.0"]
+    args += ["--sweep", "jsa=1.0", "--out", str(out), "--cache", str(tmp_path / "cache")]
+    assert pt.main([*args, "--json", str(raw)]) == 0
+
+    assert sorted(p.name for p in out.iterdir()) == ["paper_fig4_small.md", "paper_fig4_small.png"]
+    assert (out / "paper_fig4_small.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the set came from `maif generate` through the cache
+    (cached,) = (tmp_path / "cache").iterdir()
+    assert cached.name == "L20_f3_M3_d0.15_n2_s0"
+
+    md = (out / "paper_fig4_small.md").read_text()
+    assert "--groups fig4_small" in md.splitlines()[2] and "Machine:" in md
+    assert "Means over the successful instances" in md
+    head, rows = _table(md)
+    assert head == ["solver", "param", "success", "makespan", "F_avg", "MIX(0.5)", "runtime s"]
+    assert [r[:2] for r in rows] == [
+        ["MFC-EQ", "lam = 0.1"],
+        ["MFC-EQ", "lam = 0.9"],
+        ["SPP", "lam = 0.5"],
+        ["SWARM", "w = 1"],
+        ["JSA*", "eps = 1"],
+    ]
+    for row in rows:
+        success = float(row[2])
+        assert 0 <= success <= 1
+        if success == 0:
+            assert row[3:] == ["-"] * 4
+        else:
+            assert all(float(c) >= 0 for c in row[3:])
+    assert all(float(r[2]) == 1.0 for r in rows[2:])  # the planners solve these small sets
+
+    records = json.loads(raw.read_text())
+    assert [(r["solver"], r["param"]) for r in records] == [
+        ("mfceq", 0.1),
+        ("mfceq", 0.9),
+        ("spp", 0.5),
+        ("swarm", 1.0),
+        ("jsa", 1.0),
+    ]
+    assert all(len(r["rows"]) == 2 and r["summary"]["num_instances"] == 2 for r in records)
