@@ -152,3 +152,21 @@ def test_reset_returns_fresh_flags_and_observations():
     assert not td["done"].any() and td["agents", "done"].shape == (3, 4, 1)
     assert td["formation_deviation"].abs().sum() == 0  # starts are in formation
     assert isinstance(td, TensorDict)
+
+
+@pytest.mark.parametrize("backend", ["torch", "numba"])
+def test_returned_positions_and_goals_survive_later_resets_and_switches(backend):
+    """Steps hand out the env's position / goal tensors without a copy: resets and formation
+    switches must not write into tensordicts returned earlier (copy on write)."""
+    insts = InstanceGenerator(12, 3, 3, dynamic=True, switch_step=1, seed=0).sample(2)
+    env = MAiFEnv(instances=insts, batch_size=[2], backend=backend)
+    td = env.reset()
+    first_goal = td["agents", "goal"].clone()
+    td.set(("agents", "action"), parse_actions("RRR", "DDD"))
+    out = env.step(td)["next"]  # step 1: the switch happens here
+    assert not torch.equal(out["agents", "goal"], first_goal)
+    assert torch.equal(td["agents", "goal"], first_goal)
+    saved = out["agents", "position"].clone(), out["agents", "goal"].clone()
+    env.reset(TensorDict({"_reset": torch.tensor([[True], [False]])}, [2]))
+    assert torch.equal(out["agents", "position"], saved[0])
+    assert torch.equal(out["agents", "goal"], saved[1])

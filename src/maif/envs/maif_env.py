@@ -241,7 +241,10 @@ class MAiFEnv(EnvBase):
     def _load(self, envs: torch.Tensor, inst: TensorDictBase) -> None:
         p = self._pad
         self.grid[envs] = inst["grid"]
+        # copy on write: earlier observations share these tensors (handed out without a clone)
+        self.position = self.position.clone()
         self.position[envs] = inst["starts"]
+        self.goal = self.goal.clone()
         self.goal[envs] = inst["goals"]
         if "goals_switch" in inst.keys():
             self.goals_switch[envs] = inst["goals_switch"]
@@ -353,10 +356,19 @@ class MAiFEnv(EnvBase):
             },
         )
 
+    def _step_proc_data(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        """``_step`` already writes every reward and done key with its spec's shape, so
+        TorchRL's completion pass (reshapes, missing done keys) has nothing to do; it still runs
+        when ``run_type_checks`` is on."""
+        if self.run_type_checks:
+            return super()._step_proc_data(next_tensordict)
+        return next_tensordict
+
     def _maybe_switch(self) -> None:
         now = (self.step_count == self.switch_step).nonzero().squeeze(-1)
         if now.numel() == 0:
             return
+        self.goal = self.goal.clone()  # copy on write, as in _load
         self.goal[now] = self.goals_switch[now]
         self._static[now] = static_layers(self.grid[now], self.goal[now], self._pad)
         self._goal_offsets[now] = offsets(self.goal[now])
@@ -479,20 +491,21 @@ class MAiFEnv(EnvBase):
             acted = (self._last_action >= 0)[..., None]
             onehot = torch.nn.functional.one_hot(self._last_action.clamp(min=0), 5) * acted
             mean = mean_actions(pos_offsets, onehot.to(torch.float32), self.fov)
-        group = TensorDict(
+        # every entry is built here with its spec's shape: skip TensorDict's per-key checks
+        group = TensorDict._new_unsafe(
             {
                 "observation": obs,
                 "relative_position": rel,
                 "mean_action": mean,
-                "position": self.position.clone(),
-                "goal": self.goal.clone(),
+                "position": self.position,  # never written in place (copy on write)
+                "goal": self.goal,
                 **(agents or {}),
             },
-            batch_size=[B, M],
+            batch_size=torch.Size([B, M]),
             device=self.device,
         )
-        return TensorDict(
+        return TensorDict._new_unsafe(
             {"agents": group, "formation_deviation": deviation, **(root or {})},
-            batch_size=[B],
+            batch_size=torch.Size([B]),
             device=self.device,
         )
