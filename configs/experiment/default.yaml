@@ -5,8 +5,10 @@
 #   follow the shortest-path channels in one fixed order, so exploring teams reach their goals
 #   in formation from the first episode (Boltzmann on near-equal Q-values is a random walk that
 #   never reaches a goal 40+ cells away on 2 cores' budget);
-# - env.shaping=0.2: a progress bonus on the path objective (ShortestPathShaping), which turns
-#   the sparse "on the goal" signal into a dense one;
+# - env.shaping=1.0: a progress bonus on the path objective (ShortestPathShaping), which turns
+#   the sparse "on the goal" signal into a dense one; with 0.2 the greedy team stays in the
+#   "everyone waits" equilibrium (a lone mover breaks the formation; see benchmarks/README.md);
+# - eps_end=0.1: some exploration to the end, so stalled teams keep producing moves.
 # - a longer curriculum that ends at 48x48 / 16 agents (the Table I setting), judged on the
 #   greedy evaluations (curriculum.judge=eval): guided exploration alone solves every level.
 experiment: default
@@ -15,7 +17,7 @@ checkpoint_every: 20
 env:
   formation_size: 9
   num_envs: 16
-  shaping: 0.2
+  shaping: 1.0
 curriculum:
   levels:
     - {map_size: 30, num_agents: 5}
@@ -31,7 +33,7 @@ curriculum:
 exploration:
   kind: epsilon
   eps_init: 1.0
-  eps_end: 0.05
+  eps_end: 0.1
   guide: 0.8
   annealing_frames: 300000
 collector:
