@@ -121,6 +121,7 @@ def maif_bench(
     actions = torch.nn.functional.one_hot(idx, 5).to(dtype).unbind(0)
 
     def step(td):
+        td.pop("next", None)  # a rollout steps a fresh tensordict, not one with a stale "next"
         env.step(td)
         return td
 
@@ -170,6 +171,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=None, help="steps per timed block")
     p.add_argument("--repeats", type=int, default=None, help="timed blocks (best is reported)")
     p.add_argument("--threads", type=int, default=2, help="torch.set_num_threads")
+    p.add_argument(
+        "--batches", type=int, nargs="+", default=None, help="only these B (e.g. --batches 256)"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--pogema-worker", metavar="JSON", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -190,6 +194,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"timing: best of {repeats} blocks of {steps} steps (after 5 warm-up steps)\n")
     rows, notes = [], []
     for L, f, M, dens, batches in settings:
+        batches = tuple(b for b in batches if args.batches is None or b in args.batches)
+        if not batches:
+            continue
         pog = None if args.no_pogema else run_pogema(L, M, dens, steps, repeats, args.seed)
         for B in batches:
             r = maif_bench(L, f, M, dens, B, steps, repeats, args.seed, extra=B == max(batches))

@@ -74,8 +74,11 @@ def test_bad_field_of_view(fov):
         MAiFEnv(instances=instances_from_maps("aA"), fov=fov)
 
 
-def test_wrong_action_shape_and_not_one_hot():
-    env = MAiFEnv(instances=instances_from_maps("ab.\nAB."), batch_size=[1])
+@pytest.mark.parametrize("backend", ["torch", "numba"])
+def test_wrong_action_shape_and_not_one_hot(backend):
+    env = MAiFEnv(
+        instances=instances_from_maps("ab.\nAB."), batch_size=[1], max_steps=2, backend=backend
+    )
     td = env.reset()
     td.set(("agents", "action"), torch.zeros(1, 2, 4, dtype=torch.bool))
     with pytest.raises(ValueError, match=r"one-hot of shape \[1, 2, 5\]"):
@@ -85,6 +88,11 @@ def test_wrong_action_shape_and_not_one_hot():
     td.set(("agents", "action"), a)
     with pytest.raises(ValueError, match="action of agent 1 in env 0 is not one-hot"):
         env.step(td)
+    # a rejected step changes nothing: the next valid step is the episode's first
+    td.set(("agents", "action"), parse_actions("WW"))
+    out = env.step(td)["next"]
+    assert env.step_count.tolist() == [1] and not out["truncated"].any()
+    assert out["agents", "position"].tolist() == td["agents", "position"].tolist()
 
 
 def test_mode_arguments():

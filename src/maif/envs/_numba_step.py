@@ -24,12 +24,13 @@ _DC = np.array([0, 0, -1, 1, 0], dtype=np.int64)
 
 
 @njit(cache=True)
-def _resolve_env(b, grid, pos, onehot, action, new, collided, bad):  # pragma: no cover
+def _resolve_env(b, grid, pos, onehot, action, new, collided, bad, scratch):  # pragma: no cover
+    # proposals live in new[b] (the output), ``lose`` is a [B, M] scratch: no allocation here
     H, W = grid.shape[1], grid.shape[2]
     M = pos.shape[1]
-    qr = np.empty(M, np.int64)
-    qc = np.empty(M, np.int64)
-    lose = np.zeros(M, np.bool_)
+    qr = new[b, :, 0]
+    qc = new[b, :, 1]
+    lose = scratch[b]
     bad[b] = 0
     for i in range(M):
         a = 0
@@ -91,35 +92,35 @@ def _resolve_env(b, grid, pos, onehot, action, new, collided, bad):  # pragma: n
                 qr[i] = pos[b, i, 0]
                 qc[i] = pos[b, i, 1]
                 collided[b, i] = True
-    for i in range(M):
-        new[b, i, 0] = qr[i]
-        new[b, i, 1] = qc[i]
 
 
 @njit(cache=True)
 def _reward_env(
-    b, pos, goal, action, collided, move, hit, stay, arrive, reward, deviation, all_on
+    b, pos, goal, action, collided, move, hit, stay, arrive, reward, deviation, all_on, diff
 ):  # pragma: no cover
+    # ``diff`` is a [B, 2, M] int64 scratch sorted in place: no allocation here
     M = pos.shape[1]
-    dr = np.empty(M, np.int64)
-    dc = np.empty(M, np.int64)
+    dr = diff[b, 0]
+    dc = diff[b, 1]
     done = True
     for i in range(M):
         dr[i] = pos[b, i, 0] - goal[b, i, 0]
         dc[i] = pos[b, i, 1] - goal[b, i, 1]
         if dr[i] != 0 or dc[i] != 0:
             done = False
-    mr = np.sort(dr)[(M - 1) // 2]  # lower median, as torch.median
-    mc = np.sort(dc)[(M - 1) // 2]
+    dr.sort()
+    dc.sort()
+    mr = dr[(M - 1) // 2]  # lower median, as torch.median
+    mc = dc[(M - 1) // 2]
     total = 0.0
     for i in range(M):
-        share = abs(dr[i] - mr) + abs(dc[i] - mc)
+        share = abs(pos[b, i, 0] - goal[b, i, 0] - mr) + abs(pos[b, i, 1] - goal[b, i, 1] - mc)
         total += share
         if done:
             c = arrive
         elif collided[b, i]:
             c = hit
-        elif action[b, i] == 4 and dr[i] == 0 and dc[i] == 0:
+        elif action[b, i] == 4 and pos[b, i, 0] == goal[b, i, 0] and pos[b, i, 1] == goal[b, i, 1]:
             c = stay
         else:
             c = move
@@ -173,8 +174,9 @@ def resolve_kernel(grid, pos, onehot, action, new, collided, bad):  # pragma: no
     ``new [B,M,2]``, ``collided [B,M]``, and ``bad [B]``: 1 + the first agent whose action is
     not one-hot (0 if none; the env then raises before using the result).
     """
+    lose = np.empty(action.shape, np.bool_)
     for b in prange(grid.shape[0]):
-        _resolve_env(b, grid, pos, onehot, action, new, collided, bad)
+        _resolve_env(b, grid, pos, onehot, action, new, collided, bad, lose)
 
 
 @njit(parallel=True, cache=True)
@@ -186,9 +188,10 @@ def reward_kernel(
     ``F^i`` uses the lower median of ``p - g`` per coordinate, as ``maif.metrics``;
     ``move`` / ``hit`` / ``stay`` / ``arrive`` are the reward constants.
     """
+    diff = np.empty((pos.shape[0], 2, pos.shape[1]), np.int64)
     for b in prange(pos.shape[0]):
         _reward_env(
-            b, pos, goal, action, collided, move, hit, stay, arrive, reward, deviation, all_on
+            b, pos, goal, action, collided, move, hit, stay, arrive, reward, deviation, all_on, diff
         )
 
 
@@ -230,11 +233,29 @@ def step_kernel(
     obs,
     rel,
     mean,
+    step_count,
+    max_steps,
+    flags,
+    agent_flags,
 ):  # pragma: no cover
-    """``resolve_kernel``, ``reward_kernel`` and ``observe_kernel`` fused, env by env."""
+    """``resolve_kernel``, ``reward_kernel`` and ``observe_kernel`` fused, env by env, for envs
+    without a formation switch; also advances ``step_count [B]`` and writes the episode flags:
+    ``flags [3, B, 1]`` (done, terminated, truncated at ``max_steps``) and their per-agent copies
+    ``agent_flags [2, B, M, 1]`` (done, terminated)."""
+    lose = np.empty(action.shape, np.bool_)
+    diff = np.empty((pos.shape[0], 2, pos.shape[1]), np.int64)
     for b in prange(pos.shape[0]):
-        _resolve_env(b, grid, pos, onehot, action, new, collided, bad)
+        _resolve_env(b, grid, pos, onehot, action, new, collided, bad, lose)
         _reward_env(
-            b, new, goal, action, collided, move, hit, stay, arrive, reward, deviation, all_on
+            b, new, goal, action, collided, move, hit, stay, arrive, reward, deviation, all_on, diff
         )
         _observe_env(b, static, new, goal, action, fov, obs, rel, mean)
+        step_count[b] += 1
+        term = all_on[b, 0]
+        trunc = step_count[b] >= max_steps and not term
+        flags[0, b, 0] = term or trunc
+        flags[1, b, 0] = term
+        flags[2, b, 0] = trunc
+        for i in range(pos.shape[1]):
+            agent_flags[0, b, i, 0] = term or trunc
+            agent_flags[1, b, i, 0] = term

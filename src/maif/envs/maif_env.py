@@ -297,10 +297,9 @@ class MAiFEnv(EnvBase):
         return action.to(torch.int64).argmax(-1)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        views = None
         if self._numba and not self.dynamic:  # goals cannot change: one fused kernel
-            a, new, collided, reward, deviation, all_on_goal, views = self._step_fused(tensordict)
-        elif self._numba:
+            return self._step_fused(tensordict)
+        if self._numba:
             a, new, collided = self._resolve_numba(tensordict)
         else:
             a = self._action_index(tensordict)
@@ -310,7 +309,7 @@ class MAiFEnv(EnvBase):
         self.step_count += 1
         if self.dynamic:
             self._maybe_switch()
-        if views is None and self._numba:
+        if self._numba:
             B, M = self.batch_size[0], self.num_agents
             reward = torch.empty(B, M, 2)
             deviation = torch.empty(B, 1)
@@ -329,7 +328,7 @@ class MAiFEnv(EnvBase):
                 all_on_goal.numpy(),
             )
             shares = None
-        elif views is None:
+        else:
             on_goal = (new == self.goal).all(-1)  # [B, M]
             all_on_goal = on_goal.all(-1, keepdim=True)  # [B, 1]
             c = torch.full(on_goal.shape, REWARD_MOVE, device=self.device)
@@ -347,7 +346,6 @@ class MAiFEnv(EnvBase):
         M = self.num_agents
         return self._observe(
             deviation,
-            views=views,
             root={"done": done, "terminated": terminated, "truncated": truncated},
             agents={
                 "reward": reward,
@@ -390,7 +388,7 @@ class MAiFEnv(EnvBase):
 
     @staticmethod
     def _raise_bad(bad: torch.Tensor, action: torch.Tensor) -> None:
-        if bool(bad.any()):
+        if bad.numpy().any():  # numpy: torch's any() costs ~10x more on this hot path
             b = int(bad.nonzero()[0])
             i = int(bad[b]) - 1
             raise ValueError(f"action of agent {i} in env {b} is not one-hot: {action[b, i]}")
@@ -427,6 +425,8 @@ class MAiFEnv(EnvBase):
         obs = torch.empty(B, M, NUM_CHANNELS, L, L, dtype=torch.uint8)
         rel = torch.empty(B, M, M, 4)
         mean = torch.empty(B, M, 5)
+        flags = torch.empty(3, B, 1, dtype=torch.bool)
+        agent_flags = torch.empty(2, B, M, 1, dtype=torch.bool)
         step_kernel(
             self.grid.numpy(),
             self._static.numpy(),
@@ -448,9 +448,23 @@ class MAiFEnv(EnvBase):
             obs.numpy(),
             rel.numpy(),
             mean.numpy(),
+            self.step_count.numpy(),
+            self.max_steps,
+            flags.numpy(),
+            agent_flags.numpy(),
         )
-        self._raise_bad(bad, action)
-        return a, new, collided, reward, deviation, all_on_goal, (obs, rel, mean)
+        if bad.numpy().any():
+            self.step_count -= 1  # the kernel counted a step that is not taken
+            self._raise_bad(bad, action)
+        self.position = new
+        self._last_action = a
+        done, terminated, truncated = flags
+        return self._observe(
+            deviation,
+            views=(obs, rel, mean),
+            root={"done": done, "terminated": terminated, "truncated": truncated},
+            agents={"reward": reward, "done": agent_flags[0], "terminated": agent_flags[1]},
+        )
 
     def _observe(
         self,
