@@ -82,14 +82,17 @@ def _resume_config(overrides: list[str]) -> TrainConfig:
             f"checkpoint {str(path)!r} was trained with experiment={saved['experiment']}; "
             "drop experiment= to resume it"
         )
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+
     try:
-        node = OmegaConf.merge(
-            OmegaConf.structured(TrainConfig),
-            saved,
-            OmegaConf.from_dotlist([f"{k}={v}" for k, v in items.items()]),
-        )
-        cfg = _to_object(node)
-    except OmegaConfBaseException as err:
+        # the same override grammar as a fresh run (e.g. ``levels=[{map_size:30,...}]``)
+        parsed = OverridesParser.create().parse_overrides([f"{k}={v}" for k, v in items.items()])
+        overrides = OmegaConf.create()
+        for override in parsed:
+            OmegaConf.update(overrides, override.key_or_group, override.value())
+        cfg = _to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), saved, overrides))
+    except (HydraException, OmegaConfBaseException) as err:
         raise ValueError(f"bad override for a resumed run: {err}") from err
     cfg.resume = str(path)
     return cfg
