@@ -86,6 +86,15 @@ def test_resume_after_interruption_continues_counters(tmp_path):
     second = read_checkpoint(run)["counters"]
     assert second["iteration"] == 6 and second["frames"] > first["frames"]
     assert second["updates"] > first["updates"]
+    # overrides beside resume= use the grammar of a fresh run
+    from maif.trainers.cli import _resume_config
+
+    levels = "curriculum.levels=[{map_size:12,num_agents:3},{map_size:16,num_agents:4}]"
+    cfg = _resume_config([f"resume={run}", levels, "optim.lr=0.01", "max_iterations=null"])
+    assert [(lv.map_size, lv.num_agents) for lv in cfg.curriculum.levels] == [(12, 3), (16, 4)]
+    assert cfg.optim.lr == 0.01 and cfg.max_iterations is None and cfg.experiment == "smoke"
+    with pytest.raises(ValueError, match="bad override"):
+        _resume_config([f"resume={run}", "optim.nope=1"])
 
 
 def test_corrupt_and_mismatched_checkpoints(tmp_path):
@@ -282,3 +291,32 @@ def test_replay_buffer_travels_with_the_checkpoint(tmp_path):
     a = trainer.replay_buffer.storage[:n]["agents", "observation"]
     b = other.replay_buffer.storage[:n]["agents", "observation"]
     assert torch.equal(a, b)
+
+
+def test_boltzmann_rollouts_are_seeded(tmp_path):
+    trainer = MFCEQTrainer(smoke(tmp_path, "collector.total_frames=64", "eval.every=0"))
+    insts = InstanceGenerator(12, 3, 3, seed=5).sample(4)
+    net = trainer.value_network
+    a = greedy_rollout(net, insts, max_steps=12, beta=0.5, seed=1)["paths"]
+    assert torch.equal(a, greedy_rollout(net, insts, max_steps=12, beta=0.5, seed=1)["paths"])
+    assert not torch.equal(a, greedy_rollout(net, insts, max_steps=12, beta=0.5, seed=2)["paths"])
+    with pytest.raises(ValueError, match="beta"):
+        greedy_rollout(net, insts, max_steps=2, beta=0.0)
+
+
+#: the shipped model solved 16 / 16 of these instances when it was committed (greedy: 14 / 16);
+#: the margin absorbs float differences between machines, not a worse model
+SHIPPED_MIN_SUCCESS = 0.85
+
+
+def test_the_shipped_model_solves_instances_without_a_checkpoint(tmp_path):
+    """``maif evaluate solver=mfceq`` uses the model inside the package (issue 6)."""
+    from maif.trainers.solver import PACKAGED_CHECKPOINT
+
+    assert PACKAGED_CHECKPOINT.is_file()
+    assert PACKAGED_CHECKPOINT.stat().st_size <= 20 * 2**20
+    save_instances(InstanceGenerator(32, 9, 10, seed=2024).sample(16), tmp_path / "set")
+    argv = ["evaluate", "solver=mfceq", f"instances={tmp_path / 'set'}", f"out={tmp_path / 'o'}"]
+    assert main([*argv, "progress=false"]) == 0
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["success_rate"] >= SHIPPED_MIN_SUCCESS

@@ -94,8 +94,18 @@ BUILTIN_SOLVERS: dict[str, SolverSpec] = {
     "mfceq": SolverSpec(
         "mfceq",
         "maif.trainers.solver:MFCEQSolver",
-        ("checkpoint", "preference", "max_steps", "batch_size", "device", "time_limit_s"),
-        "the learned MFC-EQ policy, greedy at preference lam (solver.preference in [0, 1])",
+        (
+            "checkpoint",
+            "preference",
+            "beta",
+            "seed",
+            "max_steps",
+            "batch_size",
+            "device",
+            "time_limit_s",
+        ),
+        "the learned MFC-EQ policy at preference lam (solver.preference in [0, 1]); Boltzmann "
+        "with solver.beta (default 50), greedy with solver.beta=null",
     ),
 }
 

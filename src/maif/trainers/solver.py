@@ -48,8 +48,11 @@ def greedy_rollout(
     fov: int = 9,
     batch_size: int = 256,
     device: str | torch.device = "cpu",
+    beta: float | None = None,
+    seed: int = 0,
 ) -> dict[str, torch.Tensor]:
-    """Roll the greedy policy ``argmax_a omega^T Q`` out on every instance of a set.
+    """Roll the policy out on every instance of a set: greedy ``argmax_a omega^T Q``, or the
+    paper's Boltzmann policy ``a ~ softmax(beta * omega^T Q)`` per agent when ``beta`` is given.
 
     Args:
         value_network: writes ``("agents", "action_value")`` (e.g. from
@@ -60,12 +63,22 @@ def greedy_rollout(
         fov: the field of view the network was trained with.
         batch_size: instances stepped together.
         device: where to run.
+        beta: inverse temperature of the Boltzmann policy (``None``: greedy). A large ``beta``
+            (e.g. 50) is greedy but for near-ties, which breaks the symmetric waits ("after
+            you") that can stall a deterministic decentralised team.
+        seed: seeds the Boltzmann sampling (the same seed gives the same paths).
 
     Returns:
         ``{"paths" [N, M, T+1, 2], "success" [N], "makespan" [N] (-1 on failure),
         "runtime_s" [N]}``; an episode's path repeats its last cell after it ended.
     """
-    policy = make_mfq_policy(value_network, exploration="greedy").to(device)
+    if beta is None:
+        policy = make_mfq_policy(value_network, exploration="greedy")
+    elif not beta > 0:
+        raise ValueError(f"beta must be > 0 (or None for the greedy policy), got {beta}")
+    else:
+        policy = make_mfq_policy(value_network, exploration="boltzmann", beta_init=float(beta))
+    policy = policy.to(device)
     N = instances.shape[0]
     chunks = []
     for lo in range(0, N, batch_size):
@@ -80,7 +93,9 @@ def greedy_rollout(
             ),
             PreferenceTransform(lam=lam),
         )
-        chunks.append(_rollout(env, policy, max_steps))
+        with torch.random.fork_rng(devices=[]):  # seeded sampling, the caller's RNG untouched
+            torch.manual_seed(seed + lo)
+            chunks.append(_rollout(env, policy, max_steps, stochastic=beta is not None))
     T = max(c["paths"].shape[2] for c in chunks)
     paths = torch.cat(
         [
@@ -98,9 +113,10 @@ def greedy_rollout(
     }
 
 
-def _rollout(env, policy, max_steps: int) -> dict[str, torch.Tensor]:
+def _rollout(env, policy, max_steps: int, stochastic: bool) -> dict[str, torch.Tensor]:
     start = time.perf_counter()
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
+    mode = ExplorationType.RANDOM if stochastic else ExplorationType.DETERMINISTIC
+    with set_exploration_type(mode):
         td = env.reset()
         n = td.shape[0]
         positions = [td["agents", "position"].cpu()]
@@ -149,11 +165,15 @@ def load_policy_network(checkpoint: str | Path, device: str = "cpu"):
 
 
 class MFCEQSolver:
-    """``solver=mfceq``: the greedy MFC-EQ policy of a checkpoint at a fixed preference.
+    """``solver=mfceq``: the MFC-EQ policy of a checkpoint at a fixed preference.
 
     Args:
         checkpoint: a ``maif train`` checkpoint (default: the model shipped with maif).
         preference: ``lam`` of ``omega = (lam, 1 - lam)``, in ``[0, 1]``.
+        beta: the paper's Boltzmann policy ``softmax(beta * omega^T Q)`` (default 50: greedy
+            but for near-ties, which it breaks at random, seeded); ``None`` for the greedy
+            policy.
+        seed: seed of the Boltzmann sampling.
         max_steps: step limit per episode (256).
         batch_size: instances stepped together.
         device: where to run.
@@ -167,6 +187,8 @@ class MFCEQSolver:
         self,
         checkpoint: str | None = None,
         preference: float = 0.5,
+        beta: float | None = 50.0,
+        seed: int = 0,
         max_steps: int = 256,
         batch_size: int = 256,
         device: str = "cpu",
@@ -184,6 +206,10 @@ class MFCEQSolver:
             checkpoint = PACKAGED_CHECKPOINT
         self.checkpoint = str(checkpoint)
         self.preference = preference
+        if beta is not None and not float(beta) > 0:
+            raise ValueError(f"solver.beta must be > 0 (or null for greedy), got {beta}")
+        self.beta = None if beta is None else float(beta)
+        self.seed = int(seed)
         self.max_steps = int(max_steps)
         self.batch_size = int(batch_size)
         self.device = device
@@ -200,6 +226,8 @@ class MFCEQSolver:
             fov=self.fov,
             batch_size=self.batch_size,
             device=self.device,
+            beta=self.beta,
+            seed=self.seed,
         )
         plans = []
         for i in range(instances.shape[0]):
