@@ -170,3 +170,19 @@ def test_returned_positions_and_goals_survive_later_resets_and_switches(backend)
     env.reset(TensorDict({"_reset": torch.tensor([[True], [False]])}, [2]))
     assert torch.equal(out["agents", "position"], saved[0])
     assert torch.equal(out["agents", "goal"], saved[1])
+
+
+def test_type_checked_steps_match_the_fast_path():
+    """``_step_proc_data`` is skipped (``_step`` writes every key); with TorchRL's type checks
+    on it runs, and the step is the same."""
+    fast = sampled_env(B=2)
+    checked = sampled_env(B=2)
+    checked._run_type_checks = True
+    outs = []
+    for env in (fast, checked):
+        env.set_seed(3)
+        td = env.reset()
+        td.set(("agents", "action"), torch.nn.functional.one_hot(torch.full((2, 4), 1), 5))
+        outs.append(env.step(td)["next"])
+    assert (outs[0] == outs[1]).all()
+    assert set(outs[0].keys(True, True)) == set(outs[1].keys(True, True))
