@@ -327,7 +327,6 @@ class MAiFEnv(EnvBase):
                 deviation.numpy(),
                 all_on_goal.numpy(),
             )
-            shares = None
         else:
             on_goal = (new == self.goal).all(-1)  # [B, M]
             all_on_goal = on_goal.all(-1, keepdim=True)  # [B, 1]
@@ -388,10 +387,10 @@ class MAiFEnv(EnvBase):
 
     @staticmethod
     def _raise_bad(bad: torch.Tensor, action: torch.Tensor) -> None:
-        if bad.numpy().any():  # numpy: torch's any() costs ~10x more on this hot path
-            b = int(bad.nonzero()[0])
-            i = int(bad[b]) - 1
-            raise ValueError(f"action of agent {i} in env {b} is not one-hot: {action[b, i]}")
+        """Raise for the first env of ``bad`` (a kernel's 1 + first bad agent, 0 if none)."""
+        b = int(bad.nonzero()[0])
+        i = int(bad[b]) - 1
+        raise ValueError(f"action of agent {i} in env {b} is not one-hot: {action[b, i]}")
 
     def _resolve_numba(self, tensordict: TensorDictBase):
         action, onehot = self._onehot(tensordict)
@@ -409,7 +408,8 @@ class MAiFEnv(EnvBase):
             collided.numpy(),
             bad.numpy(),
         )
-        self._raise_bad(bad, action)
+        if bad.numpy().any():  # numpy: torch's any() costs ~10x more on this hot path
+            self._raise_bad(bad, action)
         return a, new, collided
 
     def _step_fused(self, tensordict: TensorDictBase):
@@ -453,7 +453,7 @@ class MAiFEnv(EnvBase):
             flags.numpy(),
             agent_flags.numpy(),
         )
-        if bad.numpy().any():
+        if bad.numpy().any():  # numpy: torch's any() costs ~10x more on this hot path
             self.step_count -= 1  # the kernel counted a step that is not taken
             self._raise_bad(bad, action)
         self.position = new

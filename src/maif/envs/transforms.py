@@ -18,6 +18,8 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite
 from torchrl.envs import Transform
 
+from maif.envs.dynamics import ACTION_DELTAS
+
 __all__ = ["PreferenceTransform", "ShortestPathShaping"]
 
 
@@ -77,10 +79,6 @@ class PreferenceTransform(Transform):
         return observation_spec
 
 
-#: (row, col) deltas of the moves whose direction channels are observation channels 2..5.
-_MOVES = torch.tensor([[-1, 0], [1, 0], [0, -1], [0, 1]])
-
-
 class ShortestPathShaping(Transform):
     """Adds ``kappa * (d_t - d_{t+1})`` to each agent's path objective (training only).
 
@@ -134,7 +132,8 @@ class ShortestPathShaping(Transform):
         shortest = obs[..., 2:6, c, c].bool()  # [*B, M, 4]
         delta = next_tensordict.get(pos_key) - tensordict.get(pos_key)  # [*B, M, 2]
         moved = delta.abs().sum(-1) > 0
-        along = ((delta.unsqueeze(-2) == _MOVES.to(delta.device)).all(-1) & shortest).any(-1)
+        moves = ACTION_DELTAS[:4].to(delta.device)  # up, down, left, right: channels 2..5
+        along = ((delta.unsqueeze(-2) == moves).all(-1) & shortest).any(-1)
         progress = torch.where(along, 1.0, -1.0) * moved  # d_t - d_{t+1}
         reward = next_tensordict.get(self.out_keys[0]).clone()
         reward[..., self.objective] += self.kappa * progress.to(reward.dtype)
