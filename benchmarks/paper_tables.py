@@ -370,6 +370,7 @@ def evaluate(name: str, param: float, td, args) -> dict:
     res = run_solver(solver, td, workers=args.workers, progress=False)
     summary = res.summary
     summary["wall_s"] = time.perf_counter() - t0
+    summary["ci"] = confidence_intervals(res.rows)
     log.info(
         "%s %s=%g on %d: success %.2f, makespan %s, F_avg %s (%.1f s)",
         name,
@@ -387,16 +388,56 @@ def evaluate(name: str, param: float, td, args) -> dict:
 # ------------------------------------------------------------------------------ markdown
 
 
+#: Columns that get a 95 % bootstrap confidence interval beside their mean.
+CI_COLUMNS = ("success_rate", "makespan", "F_avg", *(f"MIX({lam:g})" for lam in MIX_LAMBDAS))
+
+
+def confidence_intervals(rows: list[dict], confidence: float = 0.95) -> dict:
+    """``column -> (lo, hi)`` percentile-bootstrap intervals of a row set's reported means.
+
+    The success rate is resampled over all instances; makespan, F_avg and MIX over the
+    successful ones, as their means are (``None`` without a success).
+
+    Example:
+        >>> rows = [{"success": 1.0, "makespan": 10.0 + k, "F_avg": 1.0,
+        ...          **{f"MIX({l:g})": 1.0 for l in MIX_LAMBDAS}} for k in range(4)]
+        >>> ci = confidence_intervals(rows + [{"success": 0.0, "makespan": float("nan")}])
+        >>> ci["success_rate"][1], ci["F_avg"], ci["makespan"][0] >= 10.0
+        (1.0, (1.0, 1.0), True)
+    """
+    from maif.metrics import bootstrap_ci
+
+    ok = [r for r in rows if float(r.get("success", 0.0)) > 0.5]
+    out = {}
+    for col in CI_COLUMNS:
+        vals = (
+            [float(r.get("success", 0.0)) for r in rows]
+            if col == "success_rate"
+            else [float(r[col]) for r in ok]
+        )
+        ci = bootstrap_ci(vals, confidence=confidence)
+        out[col] = None if ci is None else ci[1:]
+    return out
+
+
 def fmt(x, nd: int = 2) -> str:
     return "-" if x is None else f"{x:.{nd}f}"
 
 
+def fmt_ci(s: dict, col: str, nd: int = 2) -> str:
+    """``mean [lo, hi]`` of a summary column (the mean alone when it has no interval)."""
+    ci = s.get("ci", {}).get(col)
+    if s[col] is None or ci is None:
+        return fmt(s[col], nd)
+    return f"{s[col]:.{nd}f} [{ci[0]:.{nd}f}, {ci[1]:.{nd}f}]"
+
+
 def ours_cells(s: dict) -> list[str]:
     return [
-        fmt(s["success_rate"]),
-        fmt(s["makespan"]),
-        fmt(s["F_avg"]),
-        fmt(s["MIX(0.5)"]),
+        fmt_ci(s, "success_rate"),
+        fmt_ci(s, "makespan"),
+        fmt_ci(s, "F_avg"),
+        fmt_ci(s, "MIX(0.5)"),
         fmt(s["runtime_s"], 3),
     ]
 
@@ -449,6 +490,24 @@ def git_revision() -> str:
     return rev + (" (uncommitted changes)" if dirty else "")
 
 
+def display_path(path) -> str:
+    """A path as result files name it: relative to the repository (or to the installed maif
+    package, as ``<maif>/...``) when inside it, so no file carries the machine's own paths.
+
+    Example:
+        >>> display_path(REPO / "benchmarks" / "results")
+        'benchmarks/results'
+    """
+    p = Path(path).resolve()
+    import maif
+
+    for root, label in ((REPO, None), (Path(maif.__file__).resolve().parent, "<maif>")):
+        if p.is_relative_to(root):
+            rel = p.relative_to(root).as_posix()
+            return rel if label is None else f"{label}/{rel}"
+    return str(path)
+
+
 def header(title: str, args, num: int) -> list[str]:
     lines = [
         f"# {title}",
@@ -457,9 +516,10 @@ def header(title: str, args, num: int) -> list[str]:
         "",
         f"Machine: {args.machine}. maif revision {args.revision}.",
         "",
-        f"MFC-EQ checkpoint: `{args.checkpoint}` ({args.checkpoint_info}).",
+        f"MFC-EQ checkpoint: `{display_path(args.checkpoint)}` ({args.checkpoint_info}).",
         "",
-        f"Instances: `maif generate`, seed {args.seed}, {num} per setting. "
+        f"Instances: `maif generate`, seed {args.seed}, {num} per setting, cached in "
+        f"`{display_path(args.cache)}`. "
         f"Planners: {args.time_limit:g} s per instance, {args.workers} worker(s); "
         f"MFC-EQ: {args.mfceq_time_limit:g} s limit (the rollout stops at 256 steps), one "
         "batched greedy rollout per set on "
@@ -467,7 +527,9 @@ def header(title: str, args, num: int) -> list[str]:
         "Every plan is validated as in `maif evaluate`.",
         "",
         "**Means over the successful instances** of each row (makespan, F_avg, MIX, runtime); "
-        "success rate over all instances; `-`: no successful instance.",
+        "success rate over all instances; `-`: no successful instance. `m [lo, hi]`: the mean "
+        "and its 95 % percentile-bootstrap confidence interval (10,000 resamples, seeded; "
+        "`maif.metrics.bootstrap_ci`), over the same instances as the mean.",
         "",
     ]
     return lines
@@ -502,16 +564,16 @@ def table1_body(summaries: list[dict]) -> tuple[list[str], list[bool | None]]:
     head += ["paper makespan", "paper F_avg", *(f"paper {c}" for c in mix_cols)]
     rows = []
     for k, (lam, s) in enumerate(zip(MIX_LAMBDAS, summaries, strict=True)):
-        mix = [fmt(s[c]) for c in mix_cols]
+        mix = [fmt_ci(s, c) for c in mix_cols]
         mix = [f"**{v}**" if ours_min[j] == k else v for j, v in enumerate(mix)]
         p = PAPER_T1[lam]
         pmix = [f"**{p[2 + j]:.2f}**" if paper_min[j] == k else f"{p[2 + j]:.2f}" for j in range(5)]
         rows.append(
             [
                 f"{lam:g}",
-                fmt(s["success_rate"]),
-                fmt(s["makespan"]),
-                fmt(s["F_avg"]),
+                fmt_ci(s, "success_rate"),
+                fmt_ci(s, "makespan"),
+                fmt_ci(s, "F_avg"),
                 *mix,
                 fmt(s["runtime_s"], 3),
                 fmt(p[0]),
@@ -886,8 +948,13 @@ def main(argv: list[str] | None = None) -> int:
             else str(err)
         )
         p.error(f"MFC-EQ checkpoint: {hint}")
+    given = sys.argv[1:] if argv is None else argv
     args.command = shlex.join(
-        ["python", "benchmarks/paper_tables.py", *(sys.argv[1:] if argv is None else argv)]
+        [
+            "python",
+            "benchmarks/paper_tables.py",
+            *(display_path(a) if os.path.isabs(a) else a for a in given),
+        ]
     )
     args.machine = machine()
     args.revision = git_revision()

@@ -37,6 +37,7 @@ __all__ = [
     "dominates",
     "non_dominated",
     "hypervolume_2d",
+    "bootstrap_ci",
 ]
 
 #: The preferences at which solution sets report ``MIX(lam)`` (DESIGN §2).
@@ -259,3 +260,45 @@ def hypervolume_2d(points: torch.Tensor, reference: Sequence[float] | torch.Tens
             area += (float(ref[0]) - x) * (prev_y - y)
             prev_y = y
     return area
+
+
+def bootstrap_ci(
+    values: Sequence[float] | torch.Tensor,
+    *,
+    confidence: float = 0.95,
+    num_resamples: int = 10_000,
+    seed: int = 0,
+) -> tuple[float, float, float] | None:
+    """Mean of ``values`` and its percentile-bootstrap confidence interval ``(mean, lo, hi)``.
+
+    ``num_resamples`` resamples of ``len(values)`` draws with replacement (one seeded torch
+    generator, so the interval is reproducible), then the ``(1 - confidence) / 2`` and
+    ``(1 + confidence) / 2`` quantiles of the resampled means (Efron & Tibshirani 1993, ch. 13).
+    Tables use it for a success rate (values 0/1) and for means over the successful instances
+    (a conditional mean: resample the successful rows). ``None`` for no values. NaN values are
+    an error (drop failures first, and say so), not silently skipped.
+
+    Example:
+        >>> mean, lo, hi = bootstrap_ci([1.0, 1.0, 1.0, 0.0] * 5)
+        >>> mean, round(lo, 2), round(hi, 2)
+        (0.75, 0.55, 0.9)
+        >>> bootstrap_ci([4.0])
+        (4.0, 4.0, 4.0)
+    """
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    if num_resamples < 1:
+        raise ValueError(f"num_resamples must be >= 1, got {num_resamples}")
+    v = torch.as_tensor(values, dtype=torch.float64).flatten()
+    if v.numel() == 0:
+        return None
+    if torch.isnan(v).any():
+        raise ValueError(
+            f"bootstrap_ci got NaN at positions {torch.isnan(v).nonzero().flatten().tolist()[:5]}"
+        )
+    gen = torch.Generator().manual_seed(seed)
+    idx = torch.randint(v.numel(), (num_resamples, v.numel()), generator=gen)
+    means = v[idx].mean(1)
+    q = torch.tensor([(1 - confidence) / 2, (1 + confidence) / 2], dtype=torch.float64)
+    lo, hi = torch.quantile(means, q).tolist()
+    return float(v.mean()), lo, hi

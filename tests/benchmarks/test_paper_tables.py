@@ -41,6 +41,35 @@ def test_missing_checkpoint_is_a_clear_error(tmp_path, capsys):
     assert not list(tmp_path.iterdir())
 
 
+def _mean_in_ci(cell: str) -> float:
+    """The mean of a ``"m [lo, hi]"`` cell, checked to lie inside its interval."""
+    mean, ci = cell.split(" ", 1)
+    lo, hi = (float(x) for x in ci.strip("[]").split(","))
+    assert lo <= float(mean) <= hi, cell
+    return float(mean)
+
+
+def test_confidence_intervals_and_cells():
+    rows = [{"success": 1.0, "makespan": m, "F_avg": 2.0, "MIX(0.5)": m} for m in (10.0, 20.0)]
+    rows = [{**r, **{f"MIX({lam:g})": 1.0 for lam in pt.MIX_LAMBDAS if lam != 0.5}} for r in rows]
+    rows.append({"success": 0.0, "makespan": float("nan"), "F_avg": float("nan")})
+    ci = pt.confidence_intervals(rows)
+    assert ci["F_avg"] == (2.0, 2.0)
+    assert 10.0 <= ci["makespan"][0] < 15.0 < ci["makespan"][1] <= 20.0
+    assert 0.0 <= ci["success_rate"][0] < 2 / 3 < ci["success_rate"][1] <= 1.0
+    summary = {"success_rate": 2 / 3, "makespan": 15.0, "F_avg": None, "ci": ci}
+    assert pt.fmt_ci(summary, "makespan") == f"15.00 [{ci['makespan'][0]:.2f}, 20.00]"
+    assert pt.fmt_ci(summary, "F_avg") == "-"
+    assert _mean_in_ci(pt.fmt_ci(summary, "success_rate")) == 0.67
+
+
+def test_result_files_name_repository_paths_relatively():
+    assert pt.display_path(pt.REPO / "src" / "maif" / "checkpoints" / "mfceq.pt") == (
+        "src/maif/checkpoints/mfceq.pt"
+    )
+    assert pt.display_path("/elsewhere/run.pt") == "/elsewhere/run.pt"
+
+
 def _table(md: str) -> tuple[list[str], list[list[str]]]:
     lines = [ln for ln in md.splitlines() if ln.startswith("|")]
     split = [[c.strip() for c in ln.strip("|").split("|")] for ln in lines]
@@ -77,13 +106,13 @@ def test_fig4_small_end_to_end_with_a_tiny_model(tmp_path):
         ["JSA*", "eps = 1"],
     ]
     for row in rows:
-        success = float(row[2])
+        success = _mean_in_ci(row[2])
         assert 0 <= success <= 1
         if success == 0:
-            assert row[3:] == ["-"] * 4
+            assert row[3:6] == ["-"] * 3
         else:
-            assert all(float(c) >= 0 for c in row[3:])
-    assert all(float(r[2]) == 1.0 for r in rows[2:])  # the planners solve these small sets
+            assert all(_mean_in_ci(c) >= 0 for c in row[3:6]) and float(row[6]) >= 0
+    assert all(_mean_in_ci(r[2]) == 1.0 for r in rows[2:])  # the planners solve these sets
 
     records = json.loads(raw.read_text())
     assert [(r["solver"], r["param"]) for r in records] == [

@@ -100,3 +100,20 @@ def test_pareto_tools():
     )
     assert hv == cells
     assert hypervolume_2d(torch.tensor([[5.0, 7.0]]), ref) == 0.0
+
+
+def test_bootstrap_ci_covers_the_mean_is_seeded_and_rejects_nan():
+    from maif.metrics import bootstrap_ci
+
+    values = torch.arange(20, dtype=torch.float64)
+    mean, lo, hi = bootstrap_ci(values)
+    assert mean == 9.5 and 6.0 < lo < 9.5 < hi < 13.0
+    assert bootstrap_ci(values) == (mean, lo, hi)  # seeded
+    assert bootstrap_ci(values, seed=1) != (mean, lo, hi)
+    narrow = bootstrap_ci(values, confidence=0.5)
+    assert lo < narrow[1] < narrow[2] < hi
+    assert bootstrap_ci([]) is None
+    with pytest.raises(ValueError, match="NaN"):
+        bootstrap_ci([1.0, float("nan")])
+    with pytest.raises(ValueError, match="confidence"):
+        bootstrap_ci(values, confidence=1.0)
