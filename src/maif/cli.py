@@ -25,6 +25,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("maif.trainers.cli:train_main", "train MFC-EQ (hydra-style key=value overrides)"),
     "evaluate": ("maif.evaluation.cli:evaluate_main", "run a solver on an instance set"),
     "render": ("maif.envs.render:render_main", "write a GIF of one episode"),
+    "calibrate": (
+        "maif.trainers.calibration:calibrate_main",
+        "measure which network preference minimises each MIX(lam) on a validation set",
+    ),
 }
 
 

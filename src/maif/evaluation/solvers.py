@@ -97,6 +97,7 @@ BUILTIN_SOLVERS: dict[str, SolverSpec] = {
         (
             "checkpoint",
             "preference",
+            "mix_lambda",
             "beta",
             "seed",
             "max_steps",
@@ -104,8 +105,9 @@ BUILTIN_SOLVERS: dict[str, SolverSpec] = {
             "device",
             "time_limit_s",
         ),
-        "the learned MFC-EQ policy at preference lam (solver.preference in [0, 1]); Boltzmann "
-        "with solver.beta (default 50), greedy with solver.beta=null",
+        "the learned MFC-EQ policy at preference lam (solver.preference in [0, 1]), or at the "
+        "preference that minimises MIX(mu) (solver.mix_lambda=mu; calibrated or analytic); "
+        "Boltzmann with solver.beta (default 50), greedy with solver.beta=null",
     ),
 }
 

@@ -164,12 +164,28 @@ def load_policy_network(checkpoint: str | Path, device: str = "cpu"):
     return net.to(device).eval(), fov
 
 
+def _preference_for(checkpoint: str, mix_lambda: float) -> tuple[float, str]:
+    """The network preference for ``MIX(mix_lambda)`` and the rule that chose it."""
+    from maif.trainers.calibration import analytic_network_preference, calibration_of
+    from maif.trainers.checkpoint import read_checkpoint
+
+    table = calibration_of(read_checkpoint(checkpoint))
+    if table is None:
+        return analytic_network_preference(mix_lambda), "analytic"
+    return table.network_preference(mix_lambda), "calibrated"
+
+
 class MFCEQSolver:
     """``solver=mfceq``: the MFC-EQ policy of a checkpoint at a fixed preference.
 
     Args:
         checkpoint: a ``maif train`` checkpoint (default: the model shipped with maif).
-        preference: ``lam`` of ``omega = (lam, 1 - lam)``, in ``[0, 1]``.
+        preference: the raw network input ``lam`` of ``omega = (lam, 1 - lam)``, in ``[0, 1]``
+            (default 0.5 unless ``mix_lambda`` is given).
+        mix_lambda: instead of ``preference``, the trade-off ``MIX(mix_lambda)`` to minimise:
+            the network preference is then picked by the checkpoint's calibration table, or
+            by the analytic map when it has none (:mod:`maif.trainers.calibration`); the
+            choice is logged and kept as ``preference`` / ``preference_rule``.
         beta: the paper's Boltzmann policy ``softmax(beta * omega^T Q)`` (default 50: greedy
             but for near-ties, which it breaks at random, seeded); ``None`` for the greedy
             policy.
@@ -186,7 +202,8 @@ class MFCEQSolver:
     def __init__(
         self,
         checkpoint: str | None = None,
-        preference: float = 0.5,
+        preference: float | None = None,
+        mix_lambda: float | None = None,
         beta: float | None = 50.0,
         seed: int = 0,
         max_steps: int = 256,
@@ -194,7 +211,12 @@ class MFCEQSolver:
         device: str = "cpu",
         time_limit_s: float | None = None,
     ) -> None:
-        preference = float(preference)
+        if preference is not None and mix_lambda is not None:
+            raise ValueError(
+                "give solver.preference (the raw network input) or solver.mix_lambda (the MIX "
+                f"trade-off to minimise), not both (got {preference} and {mix_lambda})"
+            )
+        preference = 0.5 if preference is None else float(preference)
         if not 0.0 <= preference <= 1.0:
             raise ValueError(f"solver.preference must lie in [0, 1], got {preference}")
         if checkpoint is None:
@@ -214,6 +236,18 @@ class MFCEQSolver:
         self.batch_size = int(batch_size)
         self.device = device
         self.network, self.fov = load_policy_network(self.checkpoint, device)
+        self.mix_lambda = None if mix_lambda is None else float(mix_lambda)
+        self.preference_rule = "given"
+        if self.mix_lambda is not None:
+            self.preference, self.preference_rule = _preference_for(
+                self.checkpoint, self.mix_lambda
+            )
+            logger.info(
+                "solver.mix_lambda=%g -> network preference %g (%s rule)",
+                self.mix_lambda,
+                self.preference,
+                self.preference_rule,
+            )
 
     def solve_set(self, instances: TensorDictBase) -> list:
         from maif.planners.common import Plan

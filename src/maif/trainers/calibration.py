@@ -1,0 +1,329 @@
+"""Which network preference to run for the trade-off a user asks for: ``MIX(mu)`` -> ``lam``.
+
+The network's preference ``omega = (lam, 1 - lam)`` weighs the reward vector ``(c, -F^i)``, not
+the metrics: with the paper's reward the team return is about
+``-M (c lam T + (1 - lam) F_avg)`` plus the goal bonus (``c = 0.075``, the cost of a move), so
+``omega(lam)`` optimises ``MIX(mu)`` with ``mu = c lam / (c lam + 1 - lam)``: ``omega(0.5)`` aims
+at ``MIX(0.07)``, and ``MIX(0.5)`` corresponds to ``lam = 0.93``. Two rules turn a requested
+``mix_lambda = mu`` into the network's ``lam``:
+
+- **calibrated** (used when the checkpoint carries a table, :func:`calibrate_preferences`): the
+  policy is run on a validation set at a grid of preferences; for ``mu`` the rule keeps the
+  preferences whose success rate is within ``success_tolerance`` (default 0.05) of the best one,
+  and among them picks the lowest measured ``MIX(mu) = mu * makespan + (1 - mu) * F_avg``
+  (means over the successful instances; ties go to the first preference of the grid);
+- **analytic** (no table): ``lam = mu / (mu + c (1 - mu))``, the inverse of the map above.
+
+``maif evaluate solver=mfceq solver.mix_lambda=0.5`` uses them; ``solver.preference`` stays the
+raw network input. ``maif calibrate checkpoint=IN instances=DIR out=OUT.pt`` measures a table and
+writes a copy of the checkpoint that carries it (the input is never modified).
+
+Example:
+    >>> from maif.trainers.calibration import PreferenceCalibration, analytic_network_preference
+    >>> round(analytic_network_preference(0.5), 3)
+    0.93
+    >>> cal = PreferenceCalibration(
+    ...     preferences=(0.5, 0.9, 0.97), success_rate=(0.87, 1.0, 1.0),
+    ...     makespan=(60.0, 55.0, 50.0), f_avg=(30.0, 17.8, 66.4), num_instances=30)
+    >>> cal.network_preference(0.5)  # 0.5 solves too few; MIX(0.5): 36.4 vs 58.2
+    0.9
+    >>> cal.network_preference(0.99)  # makespan dominates
+    0.97
+"""
+
+from __future__ import annotations
+
+import inspect
+import logging
+import sys
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+
+__all__ = [
+    "DEFAULT_CALIBRATION_PREFERENCES",
+    "MOVE_COST",
+    "PreferenceCalibration",
+    "analytic_network_preference",
+    "calibrate_preferences",
+    "calibrate_main",
+]
+
+log = logging.getLogger(__name__)
+
+#: ``|c|`` of a collision-free move in DESIGN §1's reward (the makespan term's weight).
+MOVE_COST = 0.075
+
+#: The grid of network preferences a calibration evaluates (0, 0.05, ..., 1).
+DEFAULT_CALIBRATION_PREFERENCES = tuple(round(k / 20, 2) for k in range(21))
+
+
+def _check_mix_lambda(mix_lambda: float) -> float:
+    mu = float(mix_lambda)
+    if not 0.0 <= mu <= 1.0:
+        raise ValueError(f"mix_lambda must lie in [0, 1], got {mix_lambda}")
+    return mu
+
+
+def analytic_network_preference(mix_lambda: float, move_cost: float = MOVE_COST) -> float:
+    """The network ``lam`` whose return optimises ``MIX(mix_lambda)``: ``mu / (mu + c (1 - mu))``.
+
+    Example:
+        >>> analytic_network_preference(0.0), analytic_network_preference(1.0)
+        (0.0, 1.0)
+    """
+    mu = _check_mix_lambda(mix_lambda)
+    if not move_cost > 0:
+        raise ValueError(f"move_cost must be > 0, got {move_cost}")
+    return mu / (mu + move_cost * (1.0 - mu))
+
+
+@dataclass(frozen=True)
+class PreferenceCalibration:
+    """A measured table: network preference -> success rate, mean makespan and mean F_avg.
+
+    Attributes:
+        preferences: the network preferences ``lam`` evaluated (increasing).
+        success_rate: per preference, over all validation instances.
+        makespan: per preference, mean over the successful instances (``None``: no success).
+        f_avg: the same for ``F_avg``.
+        num_instances: size of the validation set.
+        source: what the validation set was (a path or a description).
+        beta: the execution policy it was measured with (``None``: greedy; else Boltzmann).
+        success_tolerance: preferences within this of the best success rate compete on MIX.
+
+    Example:
+        >>> cal = PreferenceCalibration((0.0, 1.0), (1.0, 1.0), (80.0, 50.0), (2.0, 30.0), 4)
+        >>> cal.network_preference(0.1), cal.network_preference(0.9)
+        (0.0, 1.0)
+        >>> PreferenceCalibration.from_dict(cal.to_dict()) == cal
+        True
+    """
+
+    preferences: tuple[float, ...]
+    success_rate: tuple[float, ...]
+    makespan: tuple[float | None, ...]
+    f_avg: tuple[float | None, ...]
+    num_instances: int
+    source: str = ""
+    beta: float | None = None
+    success_tolerance: float = 0.05
+    rule: str = field(default="calibrated", init=False)
+
+    def __post_init__(self) -> None:
+        n = len(self.preferences)
+        for name in ("success_rate", "makespan", "f_avg"):
+            if len(getattr(self, name)) != n:
+                raise ValueError(
+                    f"PreferenceCalibration.{name} has {len(getattr(self, name))} entries, "
+                    f"preferences has {n}"
+                )
+        if n == 0:
+            raise ValueError("PreferenceCalibration needs at least one preference")
+        if any(not 0.0 <= p <= 1.0 for p in self.preferences):
+            raise ValueError(f"preferences must lie in [0, 1], got {self.preferences}")
+
+    def mix(self, mix_lambda: float) -> list[float | None]:
+        """Measured ``MIX(mix_lambda)`` per preference (``None`` where nothing succeeded)."""
+        mu = _check_mix_lambda(mix_lambda)
+        return [
+            None if t is None or f is None else mu * t + (1.0 - mu) * f
+            for t, f in zip(self.makespan, self.f_avg, strict=True)
+        ]
+
+    def network_preference(self, mix_lambda: float) -> float:
+        """The preference the calibrated rule (module docstring) picks for ``MIX(mix_lambda)``.
+
+        Raises:
+            ValueError: no preference of the table solved any validation instance.
+        """
+        mix = self.mix(mix_lambda)
+        solved = [k for k, m in enumerate(mix) if m is not None]
+        if not solved:
+            raise ValueError(
+                f"the calibration table ({self.source or 'no source'}) has no preference that "
+                "solved a validation instance; recalibrate on a set the model can solve"
+            )
+        best = max(self.success_rate[k] for k in solved)
+        keep = [k for k in solved if self.success_rate[k] >= best - self.success_tolerance]
+        return self.preferences[min(keep, key=lambda k: (mix[k], k))]
+
+    def to_dict(self) -> dict:
+        """Plain Python (for a ``weights_only`` checkpoint)."""
+        out = asdict(self)
+        out.pop("rule")
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict) -> PreferenceCalibration:
+        """Inverse of :meth:`to_dict`; a clear error for a malformed table."""
+        try:
+            return cls(
+                preferences=tuple(float(x) for x in data["preferences"]),
+                success_rate=tuple(float(x) for x in data["success_rate"]),
+                makespan=tuple(None if x is None else float(x) for x in data["makespan"]),
+                f_avg=tuple(None if x is None else float(x) for x in data["f_avg"]),
+                num_instances=int(data["num_instances"]),
+                source=str(data.get("source", "")),
+                beta=None if data.get("beta") is None else float(data["beta"]),
+                success_tolerance=float(data.get("success_tolerance", 0.05)),
+            )
+        except (KeyError, TypeError) as err:
+            raise ValueError(f"malformed preference calibration table: {err!r}") from err
+
+
+def calibrate_preferences(
+    value_network,
+    instances: TensorDictBase,
+    *,
+    fov: int = 9,
+    preferences: Sequence[float] = DEFAULT_CALIBRATION_PREFERENCES,
+    beta: float | None = 50.0,
+    seed: int = 0,
+    max_steps: int = 256,
+    batch_size: int = 256,
+    device: str | torch.device = "cpu",
+    source: str = "",
+) -> PreferenceCalibration:
+    """Run the policy on a validation set at each preference and tabulate its metrics.
+
+    Args:
+        value_network: the network (e.g. :func:`~maif.trainers.solver.load_policy_network`).
+        instances: the validation instance set (DESIGN §2); keep it apart from test sets.
+        fov: the network's field of view.
+        preferences: network preferences to evaluate.
+        beta: Boltzmann inverse temperature of the execution policy (``None``: greedy); use the
+            one the solver will run with.
+        seed, max_steps, batch_size, device: as :func:`~maif.trainers.solver.greedy_rollout`.
+        source: recorded with the table.
+
+    Example:
+        >>> from maif.envs import InstanceGenerator
+        >>> from maif.trainers.builders import make_value_network
+        >>> from maif.trainers.config import ModelConfig
+        >>> insts = InstanceGenerator(8, 2, 2, seed=0).sample(2)
+        >>> cal = calibrate_preferences(make_value_network(ModelConfig()), insts,
+        ...                             preferences=(0.5, 1.0), max_steps=8)
+        >>> cal.preferences, cal.num_instances
+        ((0.5, 1.0), 2)
+    """
+    from maif.metrics import path_metrics
+    from maif.trainers.solver import greedy_rollout
+
+    prefs = tuple(float(p) for p in preferences)
+    if list(prefs) != sorted(set(prefs)):
+        raise ValueError(f"preferences must be distinct and increasing, got {prefs}")
+    n = instances.shape[0]
+    if n == 0:
+        raise ValueError("calibrate_preferences needs a non-empty validation set")
+    switch = "goals_switch" in instances.keys()
+    success, makespan, f_avg = [], [], []
+    for lam in prefs:
+        out = greedy_rollout(
+            value_network,
+            instances,
+            lam=lam,
+            max_steps=max_steps,
+            fov=fov,
+            batch_size=batch_size,
+            device=device,
+            beta=beta,
+            seed=seed,
+        )
+        ts, fs = [], []
+        for i in out["success"].nonzero().flatten().tolist():
+            T = int(out["makespan"][i])
+            m = path_metrics(
+                out["paths"][i, :, : T + 1],
+                instances["goals"][i],
+                instances["goals_switch"][i] if switch else None,
+                int(instances["switch_step"][i]) if switch else None,
+            )
+            ts.append(m["makespan"])
+            fs.append(m["F_avg"])
+        success.append(len(ts) / n)
+        makespan.append(sum(ts) / len(ts) if ts else None)
+        f_avg.append(sum(fs) / len(fs) if fs else None)
+        log.info(
+            "calibration lam=%g: success %.2f, makespan %s, F_avg %s",
+            lam,
+            success[-1],
+            "-" if not ts else f"{makespan[-1]:.2f}",
+            "-" if not fs else f"{f_avg[-1]:.2f}",
+        )
+    return PreferenceCalibration(
+        prefs, tuple(success), tuple(makespan), tuple(f_avg), n, source=source, beta=beta
+    )
+
+
+def calibration_of(state: dict) -> PreferenceCalibration | None:
+    """The table stored in a checkpoint's state, if any."""
+    data = state.get("calibration")
+    return None if data is None else PreferenceCalibration.from_dict(data)
+
+
+def _parse(argv: Sequence[str]) -> dict[str, str]:
+    out = {}
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        if not sep:
+            raise ValueError(f"expected key=value, got {arg!r}")
+        out[key] = value
+    return out
+
+
+def calibrate_main(argv: Sequence[str]) -> int:
+    """``maif calibrate checkpoint=IN instances=DIR out=OUT.pt [preferences=0,0.1,...]
+    [beta=50|null] [seed=0] [overwrite=true]``: measure a preference table on a validation
+    set and write a copy of the checkpoint that carries it (``solver.mix_lambda`` then uses it).
+    """
+    from maif.data import load_instances
+    from maif.trainers.checkpoint import read_checkpoint, resolve_checkpoint, write_checkpoint
+    from maif.trainers.solver import load_policy_network
+
+    if any(a in ("-h", "--help") for a in argv):
+        sys.stdout.write(inspect.cleandoc(calibrate_main.__doc__) + "\n")
+        return 0
+    opts = _parse(argv)
+    known = {"checkpoint", "instances", "out", "preferences", "beta", "seed", "overwrite"}
+    unknown = sorted(set(opts) - known)
+    if unknown:
+        raise ValueError(f"unknown key(s) {unknown}; accepted: {sorted(known)}")
+    missing = [k for k in ("checkpoint", "instances", "out") if k not in opts]
+    if missing:
+        raise ValueError(f"missing {missing}: maif calibrate checkpoint=IN instances=DIR out=OUT")
+    src = resolve_checkpoint(opts["checkpoint"])
+    out = Path(opts["out"])
+    if out.exists() and opts.get("overwrite", "false").lower() != "true":
+        raise ValueError(f"{str(out)!r} exists; pass overwrite=true to replace it")
+    if out.resolve() == src.resolve():
+        raise ValueError(f"out={str(out)!r} is the input checkpoint; write a new file")
+    prefs = DEFAULT_CALIBRATION_PREFERENCES
+    if "preferences" in opts:
+        prefs = tuple(float(x) for x in opts["preferences"].strip("[]").split(","))
+    beta_text = opts.get("beta", "50")
+    beta = None if beta_text.lower() in ("null", "none") else float(beta_text)
+    network, fov = load_policy_network(src)
+    cal = calibrate_preferences(
+        network,
+        load_instances(opts["instances"]),
+        fov=fov,
+        preferences=prefs,
+        beta=beta,
+        seed=int(opts.get("seed", 0)),
+        source=str(opts["instances"]),
+    )
+    state = read_checkpoint(src)
+    state.pop("maif_checkpoint", None)
+    state["calibration"] = cal.to_dict()
+    write_checkpoint(state, out)
+    picks = ", ".join(
+        f"MIX({mu:g}) -> lam {cal.network_preference(mu):g}" for mu in (0.1, 0.3, 0.5, 0.7, 0.9)
+    )
+    log.info(
+        "wrote %s with a calibration table over %d instances: %s", out, cal.num_instances, picks
+    )
+    return 0
