@@ -2,6 +2,14 @@
 
 from __future__ import annotations
 
+from maif.data.demonstrations import (
+    DEFAULT_PREFERENCES,
+    DEMO_KEY,
+    label_preferences,
+    make_demonstrations,
+    replay_plans,
+    transition_keys,
+)
 from maif.data.instances import (
     load_instances,
     make_instance_set,
@@ -10,6 +18,12 @@ from maif.data.instances import (
 )
 
 __all__ = [
+    "DEFAULT_PREFERENCES",
+    "DEMO_KEY",
+    "label_preferences",
+    "make_demonstrations",
+    "replay_plans",
+    "transition_keys",
     "METRIC_COLUMNS",
     "load_solutions",
     "make_solution_set",
