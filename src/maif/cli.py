@@ -24,13 +24,17 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "generate": ("maif.data.cli:generate_main", "generate a seeded instance set"),
     "train": ("maif.trainers.cli:train_main", "train MFC-EQ (hydra-style key=value overrides)"),
     "evaluate": ("maif.evaluation.cli:evaluate_main", "run a solver on an instance set"),
+    "demonstrate": (
+        "maif.data.demonstrate_cli:demonstrate_main",
+        "replay solver plans into a demonstration set (TensorDict shards)",
+    ),
     "render": ("maif.envs.render:render_main", "write a GIF of one episode"),
 }
 
 
 def _usage() -> str:
     lines = ["usage: maif <command> [args]", "", "commands:"]
-    lines += [f"  {name:<10} {text}" for name, (_, text) in COMMANDS.items()]
+    lines += [f"  {name:<11} {text}" for name, (_, text) in COMMANDS.items()]
     return "\n".join(lines)
 
 

@@ -60,6 +60,8 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
+import shutil
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -248,27 +250,34 @@ def _spec_label(name: str, opts: Mapping) -> str:
     return f"{name}({','.join(f'{k}={v}' for k, v in opts.items())})"
 
 
-def _solution_source(item, i: int) -> DemoSource:
+def _solution_source(item, i: int, num_instances: int, limit: int | None) -> DemoSource:
     label = None
     if isinstance(item, tuple):
         label, item = item
     if isinstance(item, (str, Path)):
         td, _, summary = load_solutions(item)
-        solver = summary.get("solver")
-        return DemoSource(
+        src = DemoSource(
             label or str(item),
             td,
-            solver=solver,
+            solver=summary.get("solver"),
             options=dict(summary.get("options") or {}),
             path=str(Path(item).resolve()),
         )
-    if isinstance(item, TensorDictBase):
+    elif isinstance(item, TensorDictBase):
         validate_solution_set(item)
-        return DemoSource(label or f"solutions[{i}]", item.to_tensordict())
-    raise ValueError(
-        f"solutions[{i}] must be a solution set directory, a TensorDict or (label, either), got "
-        f"{type(item).__name__}"
-    )
+        src = DemoSource(label or f"solutions[{i}]", item.to_tensordict())
+    else:
+        raise ValueError(
+            f"solutions[{i}] must be a solution set directory, a TensorDict or (label, either), "
+            f"got {type(item).__name__}"
+        )
+    if src.solutions.shape[0] != num_instances:
+        raise ValueError(
+            f"source {src.label!r} has {src.solutions.shape[0]} plans for {num_instances} instances"
+        )
+    if limit is not None:
+        src.solutions = src.solutions[: int(limit)]
+    return src
 
 
 def _solver_sources(specs, instances, workers, progress) -> list[DemoSource]:
@@ -530,6 +539,7 @@ def make_demonstrations(
     transform: Callable[[], Transform] | None = None,
     batch_size: int = 32,
     workers: int = 1,
+    limit: int | None = None,
     progress: bool = False,
 ) -> dict:
     """Write a demonstration set (DESIGN §2) from solution sets and/or solvers it runs.
@@ -555,6 +565,8 @@ def make_demonstrations(
         batch_size: instances replayed at once (all their sources in one batched env); one
             shard per batch.
         workers: worker processes for the solvers this call runs.
+        limit: use only the first ``limit`` instances (and the first ``limit`` plans of every
+            solution set).
         progress: show the solvers' progress bars.
 
     Returns:
@@ -582,14 +594,19 @@ def make_demonstrations(
     else:
         validate_instances(instances)
         instances = instances.to_tensordict()
+    N_all = instances.shape[0]
+    if limit is not None:
+        if int(limit) < 1:
+            raise ValueError(f"limit must be >= 1, got {limit}")
+        instances = instances[: int(limit)]
     out = Path(out)
-    if out.exists() and (any(out.glob("shard_*")) or (out / "demos.json").exists()):
-        raise ValueError(f"{str(out)!r} already holds a dataset; write to a new directory")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ValueError(f"{str(out)!r} exists and is not an empty directory")
     if isinstance(solutions, (str, Path, TensorDictBase)):
         solutions = [solutions]
     if isinstance(solvers, str):
         solvers = [solvers]
-    sources = [_solution_source(item, i) for i, item in enumerate(solutions)]
+    sources = [_solution_source(item, i, N_all, limit) for i, item in enumerate(solutions)]
     sources += _solver_sources(solvers, instances, int(workers), progress)
     if not sources:
         raise ValueError("no source of plans: give solutions= and/or solvers=")
@@ -603,7 +620,7 @@ def make_demonstrations(
         keys.append(("agents", "action"))
     pref_keys = [k for k in (PREFERENCE_KEY, ("next", PREFERENCE_KEY)) if k in keys]
 
-    N, S, P = instances.shape[0], len(sources), omega.shape[0]
+    N = instances.shape[0]
     success = torch.stack([s.solutions["success"] for s in sources])  # [S, N]
     makespan = torch.stack([s.solutions["makespan"] for s in sources])
     too_long = success & (makespan > max_steps)
@@ -616,9 +633,90 @@ def make_demonstrations(
                 int(too_long[s].sum()),
                 max_steps,
             )
+    # write next to ``out`` and rename at the end: a failed run leaves no half dataset
+    if not valid.any():
+        raise ValueError(
+            "no source has a usable plan (successful, makespan <= max_steps="
+            f"{max_steps}): "
+            + ", ".join(
+                f"{src.label}: {int(success[s].sum())} solved, {int(too_long[s].sum())} too long"
+                for s, src in enumerate(sources)
+            )
+        )
+    work = out.with_name(out.name + ".tmp")
+    if work.exists():
+        raise ValueError(f"{str(work)!r} exists (a crashed run?): remove it first")
+    writer = TransitionWriter(work)
+    try:
+        out_rows = _write_rows(
+            writer,
+            sources,
+            instances,
+            valid,
+            makespan,
+            omega,
+            keys,
+            pref_keys,
+            batch_size,
+            dict(fov=fov, max_steps=max_steps, gamma=gamma, transform=transform),
+        )
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)
+        raise
+    returns, winners, n_rows, n_distinct, n_shards = out_rows
+    info = {
+        "format": "maif demonstration set",
+        "version": 1,
+        "instances": {
+            "path": inst_path,
+            "limit": limit,
+            "num_instances": N,
+            "map_size": list(instances["grid"].shape[-2:]),
+            "num_agents": int(instances["starts"].shape[1]),
+            "dynamic": "goals_switch" in instances.keys(),
+        },
+        "sources": _source_info(sources, success, too_long, valid, returns, winners),
+        "env": {
+            "fov": fov,
+            "max_steps": max_steps,
+            "transform": None if transform is None else repr(transform()),
+        },
+        "labelling": {
+            "rule": LABEL_RULE,
+            "gamma": gamma,
+            "preferences": [float(x) for x in omega[:, 0].tolist()],
+        },
+        "keys": [_key_name(k) for k in keys] + [DEMO_KEY],
+        "counts": {
+            "instances": N,
+            "instances_with_demo": int((winners >= 0).any(0).sum()),
+            "instances_without_candidate": int((~valid.any(0)).sum()),
+            "transitions": n_rows,
+            "distinct_plan_transitions": n_distinct,
+            "shards": n_shards,
+        },
+        "wins": _wins(sources, winners, omega),
+    }
+    (work / "demos.json").write_text(json.dumps(info, indent=2))
+    os.replace(work, out)
+    log.info(
+        "wrote %d demonstration rows (%d distinct plan transitions) for %d of %d instances to %s",
+        n_rows,
+        n_distinct,
+        info["counts"]["instances_with_demo"],
+        N,
+        out,
+    )
+    return info
+
+
+def _write_rows(
+    writer, sources, instances, valid, makespan, omega, keys, pref_keys, batch_size, replay_kwargs
+):
+    """Replay every candidate batch by batch, label it and write the winners' rows."""
+    S, N, P = len(sources), instances.shape[0], omega.shape[0]
     returns = torch.zeros(S, N, 2, dtype=torch.float64)
     winners = torch.full((P, N), -1, dtype=torch.int64)
-    writer = TransitionWriter(out)
     n_rows = n_distinct = n_shards = 0
     for i0 in range(0, N, int(batch_size)):
         i1 = min(N, i0 + int(batch_size))
@@ -636,11 +734,8 @@ def make_demonstrations(
             paths,
             lengths,
             keys=keys,
-            fov=fov,
-            max_steps=max_steps,
-            gamma=gamma,
-            transform=transform,
             names=names,
+            **replay_kwargs,
         )
         returns[src_ids, inst_ids] = rep.returns
         win = label_preferences(returns[:, i0:i1], valid[:, i0:i1], omega)  # [P, n]
@@ -673,36 +768,7 @@ def make_demonstrations(
         n_shards += 1
         n_rows += n
         log.info("instances %d-%d: %d demonstration rows", i0, i1 - 1, n)
-
-    info = _summary(
-        sources,
-        instances,
-        inst_path,
-        fov,
-        max_steps,
-        gamma,
-        omega,
-        keys,
-        transform,
-        success,
-        too_long,
-        valid,
-        returns,
-        winners,
-        n_rows,
-        n_distinct,
-        n_shards,
-    )
-    (out / "demos.json").write_text(json.dumps(info, indent=2))
-    log.info(
-        "wrote %d demonstration rows (%d distinct plan transitions) for %d of %d instances to %s",
-        n_rows,
-        n_distinct,
-        info["counts"]["instances_with_demo"],
-        N,
-        out,
-    )
-    return info
+    return returns, winners, n_rows, n_distinct, n_shards
 
 
 def _pad(paths: torch.Tensor, T1: int) -> torch.Tensor:
@@ -712,36 +778,21 @@ def _pad(paths: torch.Tensor, T1: int) -> torch.Tensor:
     return torch.cat([paths, paths[:, -1:].expand(-1, T1 - paths.shape[1], -1)], 1)
 
 
-def _summary(
-    sources,
-    instances,
-    inst_path,
-    fov,
-    max_steps,
-    gamma,
-    omega,
-    keys,
-    transform,
-    success,
-    too_long,
-    valid,
-    returns,
-    winners,
-    n_rows,
-    n_distinct,
-    n_shards,
-) -> dict:
-    N = instances.shape[0]
+def _wins(sources: list[DemoSource], winners: torch.Tensor, omega: torch.Tensor) -> dict:
+    """``{lam: {source label: instances won, "none": instances without a candidate}}``."""
     wins = {}
     for p in range(omega.shape[0]):
         row = {src.label: int((winners[p] == s).sum()) for s, src in enumerate(sources)}
         row["none"] = int((winners[p] < 0).sum())
         wins[f"{float(omega[p, 0]):g}"] = row
-    src_info = []
+    return wins
+
+
+def _source_info(sources, success, too_long, valid, returns, winners) -> list[dict]:
+    out = []
     for s, src in enumerate(sources):
         ok = valid[s]
-        mean_G = returns[s][ok].mean(0).tolist() if ok.any() else None
-        src_info.append(
+        out.append(
             {
                 "label": src.label,
                 "solver": src.solver,
@@ -751,39 +802,8 @@ def _summary(
                 "success": int(success[s].sum()),
                 "too_long": int(too_long[s].sum()),
                 "candidates": int(ok.sum()),
-                "mean_return": mean_G,
+                "mean_return": returns[s][ok].mean(0).tolist() if ok.any() else None,
                 "preferences_won": int((winners == s).sum()),
             }
         )
-    return {
-        "format": "maif demonstration set",
-        "version": 1,
-        "instances": {
-            "path": inst_path,
-            "num_instances": N,
-            "map_size": list(instances["grid"].shape[-2:]),
-            "num_agents": int(instances["starts"].shape[1]),
-            "dynamic": "goals_switch" in instances.keys(),
-        },
-        "sources": src_info,
-        "env": {
-            "fov": fov,
-            "max_steps": max_steps,
-            "transform": None if transform is None else repr(transform()),
-        },
-        "labelling": {
-            "rule": LABEL_RULE,
-            "gamma": gamma,
-            "preferences": [float(x) for x in omega[:, 0].tolist()],
-        },
-        "keys": [_key_name(k) for k in keys] + [DEMO_KEY],
-        "counts": {
-            "instances": N,
-            "instances_with_demo": int((winners >= 0).any(0).sum()),
-            "instances_without_candidate": int((~valid.any(0)).sum()),
-            "transitions": n_rows,
-            "distinct_plan_transitions": n_distinct,
-            "shards": n_shards,
-        },
-        "wins": wins,
-    }
+    return out
