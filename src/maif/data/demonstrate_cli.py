@@ -125,8 +125,9 @@ def demonstrate_main(argv: list[str]) -> int:
             "instances=DIR out=DIR [solutions=DIR,...] [solvers=NAME(KEY=VALUE,...),...] "
             "(see maif demonstrate --help)"
         )
-    solvers = [
-        (name, {**shared, **opts}) for name, opts in parse_solver_specs(top.get("solvers", ""))
+    solvers = [  # a spec's own options first (and winning), then the shared ones
+        (name, {**opts, **{k: v for k, v in shared.items() if k not in opts}})
+        for name, opts in parse_solver_specs(top.get("solvers", ""))
     ]
     if shared and not solvers:
         raise ValueError(f"solver.* options {sorted(shared)} given without solvers=")
