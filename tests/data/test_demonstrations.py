@@ -117,6 +117,21 @@ def test_labels_follow_the_rule_on_a_hand_made_case(tmp_path):
     assert first["agents", "action"].argmax(-1).tolist() == [3, 3]
 
 
+def test_copies_once_stores_each_winner_once_at_its_middle_preference(tmp_path):
+    inst, keep, fast = _trade_off()
+    info = make_demonstrations(
+        inst, tmp_path / "d", solutions=[("keep", keep), ("fast", fast)], copies="once"
+    )
+    assert info["counts"]["transitions"] == info["counts"]["distinct_plan_transitions"] == 10
+    rows = load_transitions(tmp_path / "d")
+    # keep wins lam 0.0..0.8 (middle 0.4), fast wins 0.9 and 1.0 (lower middle 0.9)
+    lam = rows["preference"][:, 0]
+    assert torch.allclose(lam, torch.tensor([0.4] * 6 + [0.9] * 4))
+    assert info["wins"]["0.9"] == {"keep": 0, "fast": 1, "none": 0}  # the labels are unchanged
+    with pytest.raises(ValueError, match="copies must be one of"):
+        make_demonstrations(inst, tmp_path / "e", solutions=[keep], copies="twice")
+
+
 def test_label_preferences_ties_and_missing_candidates():
     G = torch.tensor([[[1.0, 1.0], [0.0, 0.0]], [[1.0, 1.0], [5.0, 5.0]]])  # [S=2, N=2, 2]
     valid = torch.tensor([[True, False], [True, False]])
@@ -349,6 +364,7 @@ def test_cli_limit_and_help(tmp_path, capsys):
             "solvers=spp",
             "limit=2",
             "preferences=[0.5]",
+            "copies=once",
             "max_steps=64",
             "progress=false",
         ]
@@ -356,7 +372,7 @@ def test_cli_limit_and_help(tmp_path, capsys):
     assert rc == 0
     info = json.loads((out / "demos.json").read_text())
     assert info["instances"]["num_instances"] == 2 and info["instances"]["limit"] == 2
-    assert info["env"]["max_steps"] == 64
+    assert info["env"]["max_steps"] == 64 and info["labelling"]["copies"] == "once"
     assert main(["demonstrate", "--help"]) == 0
     assert "solvers=" in capsys.readouterr().out
 

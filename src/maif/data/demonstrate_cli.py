@@ -4,8 +4,8 @@ Usage (``key=value`` arguments, as ``maif evaluate``)::
 
     maif demonstrate instances=DIR out=DIR [solutions=DIR[,DIR...]] [solvers=SPEC[,SPEC...]]
         [solver.KEY=VALUE ...] [experiment=NAME] [fov=9] [max_steps=256] [gamma=0.95]
-        [preferences=[0.0,0.1,...,1.0]] [workers=1] [limit=N] [batch_size=32]
-        [progress=true|false]
+        [preferences=[0.0,0.1,...,1.0]] [copies=each|once] [workers=1] [limit=N]
+        [batch_size=32] [progress=true|false]
 
 Sources (at least one; all of the same instance set, in this order):
 
@@ -22,8 +22,10 @@ Replay and labels: every successful plan is replayed through ``MAiFEnv`` with ``
 also gives ``gamma`` and the stored keys); the rows hold the trainer's transition keys plus
 ``"preference"`` and ``"demo"``. For each instance and each ``lam`` of ``preferences`` the plan
 with the largest ``omega^T G`` (``G = sum_t gamma^t sum_j r^j_t``) is stored with that preference
-(once per preference it wins). ``limit`` keeps the first ``N`` instances. ``demos.json`` beside
-the shards records the sources, the instance set, the rule and how often each source won.
+(once per preference it wins; ``copies=once`` stores it once, with the lower middle of the
+preferences it wins, up to 11x smaller). ``limit`` keeps the first ``N`` instances.
+``demos.json`` beside the shards records the sources, the instance set, the rule and how often
+each source won.
 
 Example:
     >>> import tempfile
@@ -65,12 +67,13 @@ _TOP = {
     "max_steps",
     "gamma",
     "preferences",
+    "copies",
     "workers",
     "limit",
     "batch_size",
     "progress",
 }
-_RAW = {"solutions", "solvers", "instances", "out", "experiment"}  # kept as strings
+_RAW = {"solutions", "solvers", "instances", "out", "experiment", "copies"}  # kept as strings
 
 
 def parse_arguments(argv: list[str]) -> tuple[dict, dict]:
@@ -159,6 +162,7 @@ def demonstrate_main(argv: list[str]) -> int:
         gamma=gamma,
         preferences=preferences,
         keys=keys,
+        copies=top.get("copies", "each"),
         batch_size=int(top.get("batch_size", 32)),
         workers=int(top.get("workers", 1)),
         limit=None if limit is None else int(limit),

@@ -35,8 +35,11 @@ plan's transitions are stored **once per preference it wins**, with that prefere
 are the literal ``(s, a, omega)`` triples a DQfD-style margin loss and an envelope TD target
 read, and sampling stays uniform over (preference, transition) pairs. The price is storage: a
 plan that wins all 11 grid preferences is stored 11 times (``demos.json`` gives both the row
-count and the distinct plan transitions); pass a coarser ``preferences`` grid to shrink it.
-Since ``omega^T G`` is linear in ``lam``, each plan wins a contiguous range of the grid.
+count and the distinct plan transitions; about 14 KB per row at 10 agents, see
+``benchmarks/README.md``). ``copies="once"`` stores each winning plan once instead, labelled
+with the (lower) middle preference of those it wins; a coarser ``preferences`` grid also
+shrinks the set. Since ``omega^T G`` is linear in ``lam``, each plan wins a contiguous range of
+the grid.
 
 Example:
     >>> import tempfile
@@ -80,6 +83,7 @@ if TYPE_CHECKING:
     from torchrl.envs import Transform
 
 __all__ = [
+    "COPIES",
     "DEFAULT_PREFERENCES",
     "DEMO_KEY",
     "LABEL_RULE",
@@ -106,9 +110,14 @@ DEFAULT_PREFERENCES: tuple[float, ...] = tuple(round(0.1 * i, 10) for i in range
 LABEL_RULE = (
     "per instance and preference omega = (lam, 1 - lam): the candidate plan with the largest "
     "omega^T G, G = sum_t gamma^t sum_j r^j_t (the replayed env reward vector summed over the "
-    "team); ties go to the first source; a plan's transitions are stored once per preference "
-    "it wins"
+    "team); ties go to the first source"
 )
+#: How the winners are stored, as recorded in ``demos.json``.
+COPIES = {
+    "each": "a winning plan's transitions are stored once per preference it wins, with it",
+    "once": "a winning plan's transitions are stored once, with the lower middle of the "
+    "preferences it wins",
+}
 
 # action index of a move (dr, dc), via (dr + 1) * 3 + (dc + 1); -1 = not a 4-neighbour step
 _DELTA_TO_ACTION = torch.tensor([-1, 0, -1, 2, 4, 3, -1, 1, -1], dtype=torch.int64)
@@ -537,6 +546,7 @@ def make_demonstrations(
     preferences=DEFAULT_PREFERENCES,
     keys: Sequence[NestedKey] | None = None,
     transform: Callable[[], Transform] | None = None,
+    copies: str = "each",
     batch_size: int = 32,
     workers: int = 1,
     limit: int | None = None,
@@ -562,6 +572,9 @@ def make_demonstrations(
             ``("agents", "action")`` is always kept.
         transform: builds a torchrl transform appended to every replay env (e.g. the
             training env's reward shaping), see :func:`replay_plans`.
+        copies: ``"each"`` (default): a winning plan is stored once per preference it wins;
+            ``"once"``: once, with the lower middle of its won preferences (up to ``P`` times
+            smaller; see the module docstring).
         batch_size: instances replayed at once (all their sources in one batched env); one
             shard per batch.
         workers: worker processes for the solvers this call runs.
@@ -586,6 +599,8 @@ def make_demonstrations(
         raise ValueError(f"gamma must lie in [0, 1], got {gamma}")
     if int(batch_size) < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+    if copies not in COPIES:
+        raise ValueError(f"copies must be one of {sorted(COPIES)}, got {copies!r}")
     omega = _omegas(preferences)
     inst_path = None
     if isinstance(instances, (str, Path)):
@@ -658,6 +673,7 @@ def make_demonstrations(
             keys,
             pref_keys,
             batch_size,
+            copies,
             dict(fov=fov, max_steps=max_steps, gamma=gamma, transform=transform),
         )
     except BaseException:
@@ -683,6 +699,8 @@ def make_demonstrations(
         },
         "labelling": {
             "rule": LABEL_RULE,
+            "copies": copies,
+            "storage": COPIES[copies],
             "gamma": gamma,
             "preferences": [float(x) for x in omega[:, 0].tolist()],
         },
@@ -711,7 +729,17 @@ def make_demonstrations(
 
 
 def _write_rows(
-    writer, sources, instances, valid, makespan, omega, keys, pref_keys, batch_size, replay_kwargs
+    writer,
+    sources,
+    instances,
+    valid,
+    makespan,
+    omega,
+    keys,
+    pref_keys,
+    batch_size,
+    copies,
+    replay_kwargs,
 ):
     """Replay every candidate batch by batch, label it and write the winners' rows."""
     S, N, P = len(sources), instances.shape[0], omega.shape[0]
@@ -743,17 +771,17 @@ def _write_rows(
         # row index of each candidate plan in the replay batch
         slot = torch.full((S, i1 - i0), -1, dtype=torch.int64)
         slot[cand[:, 0], cand[:, 1]] = torch.arange(cand.shape[0])
-        b_parts, t_parts, p_parts = [], [], []
-        chosen = set()
+        won: dict[int, list[int]] = {}  # replay row of a winning plan -> preferences it wins
         for p, n in (win >= 0).nonzero().tolist():
-            b = int(slot[win[p, n], n])
+            won.setdefault(int(slot[win[p, n], n]), []).append(p)
+        b_parts, t_parts, p_parts = [], [], []
+        for b, prefs in won.items():
             L = int(lengths[b])
-            b_parts.append(torch.full((L,), b))
-            t_parts.append(torch.arange(L))
-            p_parts.append(torch.full((L,), p))
-            if b not in chosen:
-                chosen.add(b)
-                n_distinct += L
+            n_distinct += L
+            for p in prefs if copies == "each" else [prefs[(len(prefs) - 1) // 2]]:
+                b_parts.append(torch.full((L,), b))
+                t_parts.append(torch.arange(L))
+                p_parts.append(torch.full((L,), p))
         if not b_parts:
             continue
         b_idx, t_idx, p_idx = torch.cat(b_parts), torch.cat(t_parts), torch.cat(p_parts)
