@@ -11,7 +11,7 @@ and, with ``--pair``, which of SPP and SWARM wins each preference when both are 
 
 Usage::
 
-    python benchmarks/demonstrate_speed.py --num 20 --workers 2 --threads 1
+    python benchmarks/demonstrate_speed.py --num 20 --workers 2 --threads 1 --pair
 """
 
 from __future__ import annotations
@@ -45,9 +45,11 @@ def main() -> None:
     p.add_argument("--json", help="write the rows here")
     a = p.parse_args()
 
+    import numba
     import torch
 
     torch.set_num_threads(a.threads)
+    numba.set_num_threads(a.threads)  # the env's prange kernels (they oversubscribe a busy box)
     from maif.data import make_demonstrations
     from maif.envs.generator import InstanceGenerator
     from maif.evaluation.runner import run_solver
@@ -85,6 +87,13 @@ def main() -> None:
                 "replayed_agent_steps_per_s": c["distinct_plan_transitions"] * M / t_replay,
                 "MB_per_1000_instances": size / a.num * 1000 / 1e6,
                 "KB_per_row": size / max(c["transitions"], 1) / 1e3,
+                # copies="once": the distinct plan transitions at the same bytes per row
+                "MB_per_1000_instances_once": size
+                / max(c["transitions"], 1)
+                * c["distinct_plan_transitions"]
+                / a.num
+                * 1000
+                / 1e6,
             }
             rows.append(row)
             print(json.dumps(row), flush=True)

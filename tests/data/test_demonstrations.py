@@ -169,6 +169,16 @@ def test_a_diverging_plan_raises_naming_instance_agent_and_step(tmp_path, agent_
     assert not out.exists() and not (tmp_path / "demos.tmp").exists()  # no half dataset
 
 
+def test_dynamic_plans_replay_across_the_formation_switch(tmp_path):
+    inst = InstanceGenerator(12, 3, 3, seed=0, dynamic=True, switch_step=6).sample(3)
+    info = make_demonstrations(inst, tmp_path / "d", solvers=["swarm"], preferences=[0.5])
+    assert info["instances"]["dynamic"] and info["counts"]["instances_with_demo"] == 3
+    rows = load_transitions(tmp_path / "d")
+    assert int(rows["next", "terminated"].sum()) == 3  # one terminal row per plan
+    # the goals switch at t = 6 to the far corner: every plan runs past the switch
+    assert rows.shape[0] == info["counts"]["transitions"] > 3 * 6
+
+
 def test_a_wrong_makespan_raises(tmp_path):
     inst, _, _ = _trade_off()
     padded = torch.cat([FAST, FAST[:, -1:]], 1)
