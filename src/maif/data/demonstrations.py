@@ -4,7 +4,7 @@
 (solution sets on disk or in memory, from any solver; or solvers it runs itself through the
 evaluation runner), replays every successful plan through :class:`~maif.envs.MAiFEnv` with the
 training ``fov`` / ``max_steps``, labels each instance's plans with preferences by the rule
-below, and writes the chosen transitions with :class:`~maif.data.TransitionWriter`
+below, and writes the chosen transitions with :class:`~maif.data.trajectories.TransitionWriter`
 (``shard_NNNNNN/`` memmaps) plus ``demos.json``.
 
 **Rows.** Every row is built from the env's own ``env.step`` output on the plan's joint action
@@ -118,9 +118,6 @@ COPIES = {
     "once": "a winning plan's transitions are stored once, with the lower middle of the "
     "preferences it wins",
 }
-
-# action index of a move (dr, dc), via (dr + 1) * 3 + (dc + 1); -1 = not a 4-neighbour step
-_DELTA_TO_ACTION = torch.tensor([-1, 0, -1, 2, 4, 3, -1, 1, -1], dtype=torch.int64)
 
 
 # ---------------------------------------------------------------------------------- keys
@@ -346,10 +343,16 @@ class PlanReplay:
 
 def _plan_actions(paths: torch.Tensor, lengths: torch.Tensor, names: Sequence[str]):
     """Action indices ``[B, M, T]`` of paths ``[B, M, T+1, 2]`` (a bad move raises)."""
+    from maif.envs.dynamics import ACTION_DELTAS
+
+    # action of a move (dr, dc) at (dr + 1) * 3 + (dc + 1); -1: not a 4-neighbour move or wait
+    table = torch.full((9,), -1, dtype=torch.int64)
+    for a, (dr, dc) in enumerate(ACTION_DELTAS.tolist()):
+        table[(dr + 1) * 3 + dc + 1] = a
     delta = paths[:, :, 1:] - paths[:, :, :-1]
     ok = (delta.abs() <= 1).all(-1)
     code = ((delta[..., 0] + 1) * 3 + delta[..., 1] + 1).clamp(0, 8)
-    action = torch.where(ok, _DELTA_TO_ACTION[code], torch.full_like(code, -1))
+    action = torch.where(ok, table[code], torch.full_like(code, -1))
     T = action.shape[-1]
     active = torch.arange(T)[None, None] < lengths[:, None, None]
     bad = (action < 0) & active
