@@ -6,6 +6,7 @@ import argparse
 import logging
 
 from maif.data.instances import save_instances
+from maif.data.output import prepare_output_dir
 from maif.envs.generator import InstanceGenerator
 
 __all__ = ["generate_main"]
@@ -18,8 +19,9 @@ def generate_main(argv: list[str]) -> int:
 
     Example:
         >>> import tempfile
-        >>> generate_main(["--map-size", "12", "--formation-size", "3", "--agents", "4",
-        ...                "--num", "2", "--seed", "0", "--out", tempfile.mkdtemp()])
+        >>> with tempfile.TemporaryDirectory() as d:
+        ...     generate_main(["--map-size", "12", "--formation-size", "3", "--agents", "4",
+        ...                    "--num", "2", "--seed", "0", "--out", d])
         0
     """
     p = argparse.ArgumentParser(prog="maif generate", description=__doc__)
@@ -32,16 +34,23 @@ def generate_main(argv: list[str]) -> int:
     p.add_argument("--dynamic", action="store_true", help="add a formation switch")
     p.add_argument("--switch-step", type=int, default=30, help="step of the switch (30)")
     p.add_argument("--out", required=True, help="output directory")
-    a = p.parse_args(argv)
-    gen = InstanceGenerator(
-        map_size=a.map_size,
-        formation_size=a.formation_size,
-        num_agents=a.agents,
-        density=a.density,
-        dynamic=a.dynamic,
-        switch_step=a.switch_step,
-        seed=a.seed,
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace a non-empty --out (atomically)"
     )
-    path = save_instances(gen.sample(a.num), a.out)
+    a = p.parse_args(argv)
+    # refuse a non-empty --out before generating anything
+    staging = prepare_output_dir(a.out, overwrite=a.overwrite, overwrite_hint="--overwrite")
+    with staging:  # an error removes the staging directory; --out is untouched
+        gen = InstanceGenerator(
+            map_size=a.map_size,
+            formation_size=a.formation_size,
+            num_agents=a.agents,
+            density=a.density,
+            dynamic=a.dynamic,
+            switch_step=a.switch_step,
+            seed=a.seed,
+        )
+        save_instances(gen.sample(a.num), staging.tmp)
+        path = staging.commit()
     logger.info("wrote %d instances to %s", a.num, path)
     return 0

@@ -33,6 +33,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from maif.data.output import prepare_output_dir
 from maif.metrics import MIX_LAMBDAS
 
 __all__ = [
@@ -41,6 +42,7 @@ __all__ = [
     "validate_solution_set",
     "summarize",
     "save_solutions",
+    "write_solution_files",
     "load_solutions",
 ]
 
@@ -156,28 +158,59 @@ def _row(r: dict) -> dict:
     return {col: _fmt(col, r.get(col, float("nan"))) for col in METRIC_COLUMNS}
 
 
-def save_solutions(td: TensorDict, path: str | Path, metrics_rows: Sequence[dict]) -> Path:
-    """Write a solution set: ``td.memmap(path)`` plus ``metrics.csv`` and ``summary.json`` in it.
+def write_solution_files(
+    td: TensorDict, directory: str | Path, metrics_rows: Sequence[dict], extra: dict | None = None
+) -> Path:
+    """Write a solution set's files into an existing (staging) directory, not atomically.
 
-    Args:
-        td: the solution set (see :func:`make_solution_set`).
-        path: output directory (created).
-        metrics_rows: one dict per instance with the :data:`METRIC_COLUMNS` (missing = ``nan``).
+    ``td.memmap(directory)``, ``metrics.csv`` and ``summary.json`` (:func:`summarize` plus the
+    ``extra`` entries). :func:`save_solutions` calls it on a staging directory that it then
+    renames into place; use that unless you manage the staging yourself
+    (:func:`maif.data.output.prepare_output_dir`).
     """
     validate_solution_set(td)
     if len(metrics_rows) != td.batch_size[0]:
         raise ValueError(f"{len(metrics_rows)} metric rows for {td.batch_size[0]} instances")
-    path = Path(path)
-    path.mkdir(parents=True, exist_ok=True)
+    path = Path(directory)
     td.memmap(path, copy_existing=True)
     with open(path / "metrics.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(METRIC_COLUMNS))
         w.writeheader()
         for r in metrics_rows:
             w.writerow(_row(r))
+    summary = summarize(metrics_rows)
+    summary.update(extra or {})
     with open(path / "summary.json", "w") as fh:
-        json.dump(summarize(metrics_rows), fh, indent=2)
+        json.dump(summary, fh, indent=2)
     return path
+
+
+def save_solutions(
+    td: TensorDict,
+    path: str | Path,
+    metrics_rows: Sequence[dict],
+    overwrite: bool = False,
+    extra: dict | None = None,
+) -> Path:
+    """Write a solution set atomically: ``td.memmap`` plus ``metrics.csv`` and ``summary.json``.
+
+    The files are written into a temporary sibling directory that replaces ``path`` only once
+    all of them are complete, so a crash leaves the previous directory intact and a reader
+    never sees new paths next to old metrics.
+
+    Args:
+        td: the solution set (see :func:`make_solution_set`).
+        path: output directory (created).
+        metrics_rows: one dict per instance with the :data:`METRIC_COLUMNS` (missing = ``nan``).
+        overwrite: replace an existing non-empty ``path`` (otherwise ``ValueError``).
+        extra: more entries for ``summary.json`` (e.g. the solver name).
+    """
+    validate_solution_set(td)
+    if len(metrics_rows) != td.batch_size[0]:
+        raise ValueError(f"{len(metrics_rows)} metric rows for {td.batch_size[0]} instances")
+    with prepare_output_dir(path, overwrite=overwrite, overwrite_hint="overwrite=True") as out:
+        write_solution_files(td, out.tmp, metrics_rows, extra)
+        return out.commit()
 
 
 def load_solutions(path: str | Path) -> tuple[TensorDict, list[dict], dict]:

@@ -3,7 +3,7 @@
 Usage (hydra-style ``key=value`` overrides)::
 
     maif evaluate solver=spp|swarm|jsa|... instances=DIR out=DIR [solver.KEY=VALUE ...]
-        [workers=N] [limit=N] [progress=true|false]
+        [workers=N] [limit=N] [progress=true|false] [overwrite=true] [resume=true]
 
 ``solver.lam`` (spp), ``solver.w`` (swarm), ``solver.epsilon`` (jsa) and ``solver.time_limit_s``
 (all; default 300 s, the paper's 5 minutes per instance) are the common options; every
@@ -11,14 +11,20 @@ registered solver lists the ones it accepts in its error message. ``workers`` ru
 parallel processes; ``limit`` evaluates only the first ``N`` instances. Values are parsed as
 YAML scalars (``0.5`` is a float, ``true`` a bool, ``null`` is ``None``).
 
+``out`` may not be (or lie inside, or contain) the instance set, and a non-empty ``out`` is
+refused unless ``overwrite=true``; the new set replaces it only once complete. Finished
+instances are journaled in ``.OUT.partial/`` as they arrive: after a crash or a kill, the same
+command with ``resume=true`` solves only the instances that were not finished.
+
 Example:
-    >>> import tempfile
+    >>> import os, tempfile
     >>> from maif.envs.grid import parse_map
     >>> from maif.data import make_instance_set, save_instances
-    >>> src, dst = tempfile.mkdtemp(), tempfile.mkdtemp()
-    >>> _ = save_instances(make_instance_set(**parse_map("a.A")), src)
-    >>> evaluate_main(["solver=spp", "solver.lam=0.9", f"instances={src}", f"out={dst}",
-    ...                "progress=false"])
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     src, dst = os.path.join(d, "inst"), os.path.join(d, "sol")
+    ...     _ = save_instances(make_instance_set(**parse_map("a.A")), src)
+    ...     evaluate_main(["solver=spp", "solver.lam=0.9", f"instances={src}", f"out={dst}",
+    ...                    "progress=false"])
     0
 """
 
@@ -29,6 +35,7 @@ import logging
 import yaml
 
 from maif.data.instances import load_instances
+from maif.data.output import check_not_input
 from maif.evaluation.runner import evaluate_to_dir
 from maif.evaluation.solvers import available_solvers, make_solver
 
@@ -36,7 +43,7 @@ __all__ = ["evaluate_main", "parse_overrides"]
 
 log = logging.getLogger(__name__)
 
-_TOP = {"solver", "instances", "out", "workers", "limit", "progress"}
+_TOP = {"solver", "instances", "out", "workers", "limit", "progress", "overwrite", "resume"}
 
 
 def parse_overrides(argv: list[str]) -> tuple[dict, dict]:
@@ -78,6 +85,13 @@ def evaluate_main(argv: list[str]) -> int:
             f"missing {missing}; usage: maif evaluate solver=NAME instances=DIR out=DIR "
             f"[solver.KEY=VALUE ...] (solvers: {', '.join(available_solvers())})"
         )
+    flags = {}
+    for key in ("overwrite", "resume", "progress"):
+        value = top.get(key, key == "progress")
+        if not isinstance(value, bool):
+            raise ValueError(f"{key} must be true or false, got {value!r}")
+        flags[key] = value
+    check_not_input(top["out"], [top["instances"]])  # before loading anything
     name = str(top["solver"])
     opts.setdefault("time_limit_s", 300.0)
     solver = make_solver(name, **opts)
@@ -89,6 +103,14 @@ def evaluate_main(argv: list[str]) -> int:
             raise ValueError(f"limit must be >= 1, got {limit}")
         td = td[: int(limit)]
     evaluate_to_dir(
-        solver, td, top["out"], workers=workers, progress=bool(top.get("progress", True))
+        solver,
+        td,
+        top["out"],
+        workers=workers,
+        progress=flags["progress"],
+        inputs=[top["instances"]],
+        overwrite=flags["overwrite"],
+        resume=flags["resume"],
+        run_info={"options": opts, "limit": None if limit is None else int(limit)},
     )
     return 0

@@ -1,16 +1,30 @@
 """Run any solver on an instance set, validate every answer, score and save it.
 
-:func:`run_solver` plans every instance (in ``workers`` forked processes for per-instance
-solvers, or through the solver's own ``solve_set`` for batched ones), passes each plan through
+:func:`run_solver` plans every instance (in worker processes for per-instance solvers, or
+through the solver's own ``solve_set`` for batched ones), passes each plan through
 :func:`maif.planners.validate.validate_solution` and returns the solution set of DESIGN §2 with
 one metrics row per instance. A failed, timed-out, crashed or invalid plan is recorded as a
 failure (``success = False``, ``makespan = -1``, ``nan`` metrics), never dropped; the reason is
 counted in ``statuses`` and logged.
 
-Time limits: planners check their own ``time_limit_s`` cooperatively; in addition every
-per-instance call runs under a hard ``SIGALRM`` guard of ``1.2 * limit + HARD_LIMIT_SLACK_S``
-seconds (POSIX,
-in worker processes and in the main thread), so a stuck solver cannot stall the run.
+Time limits (a solver's ``time_limit_s``; the paper's protocol):
+
+* a plan returned after the limit is a ``timeout``, whatever the solver says;
+* planners check their own limit cooperatively; in addition a ``SIGALRM`` guard fires at the
+  hard limit ``time_limit_s + HARD_LIMIT_SLACK_S`` (and every second after, if swallowed) and
+  raises an exception that ``except Exception`` does not catch;
+* whenever a limit is set, per-instance solvers run in worker processes (``workers=1``: one),
+  and a worker still busy ``KILL_GRACE_S`` after the hard limit is killed and replaced, so the
+  limit holds without the solver's cooperation. Only a solver that asks to stay in the main
+  process (``parallel = False``) runs in-process, guarded by the alarm alone; without a limit,
+  ``workers=1`` runs in-process;
+* a worker that dies (``os._exit``, a segfault, the OOM killer) records its instance as
+  ``error: worker died (exit code N)`` and is replaced; the run goes on.
+
+:func:`evaluate_to_dir` writes through :func:`maif.data.output.prepare_output_dir` (never into
+an input, never over a non-empty directory without ``overwrite``, renamed into place when
+complete) and journals every finished instance, so ``resume=True`` after a crash solves only
+the instances that were not finished.
 
 Example:
     >>> from maif.envs.grid import parse_map
@@ -25,21 +39,28 @@ Example:
 
 from __future__ import annotations
 
-import json
 import logging
-import multiprocessing as mp
 import signal
 import sys
 import threading
 import time
 import traceback
 from collections import Counter
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from tensordict import TensorDict
 
-from maif.data.solutions import METRIC_COLUMNS, make_solution_set, save_solutions, summarize
+from maif.data.output import prepare_output_dir
+from maif.data.solutions import (
+    METRIC_COLUMNS,
+    make_solution_set,
+    summarize,
+    write_solution_files,
+)
+from maif.evaluation.journal import Journal, instance_set_digest
+from maif.evaluation.workers import run_in_workers
 from maif.planners.common import Instance, Plan
 from maif.planners.validate import InvalidSolutionError, validate_solution
 
@@ -48,40 +69,56 @@ __all__ = ["EvaluationResult", "run_solver", "evaluate_to_dir"]
 log = logging.getLogger(__name__)
 
 
-class _HardTimeoutError(Exception):
-    pass
+class _HardTimeoutError(BaseException):
+    """Raised by the alarm; a ``BaseException`` so that ``except Exception`` lets it through."""
 
 
-def _alarm(signum, frame):  # pragma: no cover - only fires on stuck solvers
-    raise _HardTimeoutError()
-
-
-#: Seconds added to ``1.2 * time_limit_s`` for the hard per-instance guard.
+#: Seconds added to ``time_limit_s`` for the hard per-instance guard (the alarm).
 HARD_LIMIT_SLACK_S = 5.0
+#: Seconds after the hard limit at which the parent kills a worker that is still busy.
+KILL_GRACE_S = 1.0
+#: Seconds between repeated alarms once the hard limit has passed.
+ALARM_REPEAT_S = 1.0
+
+
+def _time_limit(solver) -> float | None:
+    lim = getattr(solver, "time_limit_s", None)
+    return None if lim is None else float(lim)
 
 
 def _hard_limit(solver) -> float | None:
-    lim = getattr(solver, "time_limit_s", None)
-    return None if lim is None else 1.2 * float(lim) + HARD_LIMIT_SLACK_S
+    lim = _time_limit(solver)
+    return None if lim is None else lim + HARD_LIMIT_SLACK_S
 
 
 def _solve_guarded(solver, inst: Instance) -> Plan:
-    """``solver.solve(inst)`` with a hard alarm and every exception turned into a failure."""
-    limit = _hard_limit(solver)
+    """``solver.solve(inst)`` under the alarm, every exception turned into a failure and a
+    plan found after the time limit turned into a timeout."""
+    lim, hard = _time_limit(solver), _hard_limit(solver)
     use_alarm = (
-        limit is not None
+        hard is not None
         and hasattr(signal, "SIGALRM")
         and threading.current_thread() is threading.main_thread()
     )
+    armed = [False]
+
+    def on_alarm(signum, frame):  # pragma: no cover - only fires on stuck solvers
+        if armed[0]:
+            raise _HardTimeoutError()
+
     t0 = time.perf_counter()
     old = None
     try:
         if use_alarm:
-            old = signal.signal(signal.SIGALRM, _alarm)
-            signal.setitimer(signal.ITIMER_REAL, limit)
-        plan = solver.solve(inst)
+            old = signal.signal(signal.SIGALRM, on_alarm)
+            armed[0] = True
+            signal.setitimer(signal.ITIMER_REAL, hard, ALARM_REPEAT_S)
+        try:
+            plan = solver.solve(inst)
+        finally:
+            armed[0] = False
     except _HardTimeoutError:
-        plan = Plan(None, "timeout", time.perf_counter() - t0, {}, "hard time limit")
+        plan = Plan(None, "timeout", time.perf_counter() - t0, {}, f"hard time limit {hard:g} s")
     except Exception as err:  # noqa: BLE001 - a crash is a failure, recorded and logged
         plan = Plan(
             None,
@@ -91,29 +128,20 @@ def _solve_guarded(solver, inst: Instance) -> Plan:
             f"{type(err).__name__}: {err}\n{traceback.format_exc()}",
         )
     finally:
+        armed[0] = False
         if use_alarm:
             signal.setitimer(signal.ITIMER_REAL, 0)
             signal.signal(signal.SIGALRM, old)
+    took = max(time.perf_counter() - t0, float(plan.runtime_s))
+    if lim is not None and plan.success and took > lim:
+        plan = Plan(
+            None,
+            "timeout",
+            took,
+            plan.stats,
+            f"plan found after {took:.3g} s, over the {lim:g} s time limit",
+        )
     return plan
-
-
-_WORKER_SOLVER = None
-
-
-def _worker_init(solver) -> None:
-    global _WORKER_SOLVER
-    _WORKER_SOLVER = solver
-    try:  # planners are numpy/Python; keep any torch use single-threaded
-        import torch
-
-        torch.set_num_threads(1)
-    except ImportError:  # pragma: no cover
-        pass
-
-
-def _worker_solve(job: tuple[int, Instance]) -> tuple[int, Plan]:
-    n, inst = job
-    return n, _solve_guarded(_WORKER_SOLVER, inst)
 
 
 @dataclass
@@ -147,7 +175,15 @@ class EvaluationResult:
         return out
 
 
-def _plan_all(solver, insts: list[Instance], td: TensorDict, workers: int, progress: bool):
+def _plan_all(
+    solver,
+    insts: list[Instance],
+    td: TensorDict,
+    workers: int,
+    progress: bool,
+    done: dict[int, Plan] | None = None,
+    on_result: Callable[[int, Plan], None] | None = None,
+):
     N = len(insts)
     if hasattr(solver, "solve_set"):
         plans = list(solver.solve_set(td))
@@ -156,24 +192,40 @@ def _plan_all(solver, insts: list[Instance], td: TensorDict, workers: int, progr
         return plans
     from tqdm.auto import tqdm
 
+    plans: list[Plan | None] = [None] * N
+    for n, plan in (done or {}).items():
+        if not 0 <= n < N:
+            raise ValueError(f"a finished plan for instance {n} of {N}")
+        plans[n] = plan
+    jobs = [(n, inst) for n, inst in enumerate(insts) if plans[n] is None]
     bar = tqdm(
         total=N,
+        initial=N - len(jobs),
         desc=f"evaluate {getattr(solver, 'name', type(solver).__name__)}",
         disable=not progress,
         file=sys.stderr,
     )
-    plans: list[Plan | None] = [None] * N
-    if workers <= 1 or N <= 1 or not getattr(solver, "parallel", True):
-        for n, inst in enumerate(insts):
-            plans[n] = _solve_guarded(solver, inst)
-            bar.update(1)
+
+    def finished(n: int, plan: Plan) -> None:
+        plans[n] = plan
+        if on_result is not None:
+            on_result(n, plan)
+        bar.update(1)
+
+    hard = _hard_limit(solver)
+    parallel = getattr(solver, "parallel", True)
+    if parallel and jobs and (hard is not None or (workers > 1 and len(jobs) > 1)):
+        run_in_workers(
+            solver,
+            jobs,
+            min(workers, len(jobs)),
+            _solve_guarded,
+            finished,
+            kill_after_s=None if hard is None else hard + KILL_GRACE_S,
+        )
     else:
-        method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-        ctx = mp.get_context(method)
-        with ctx.Pool(min(workers, N), initializer=_worker_init, initargs=(solver,)) as pool:
-            for n, plan in pool.imap_unordered(_worker_solve, list(enumerate(insts))):
-                plans[n] = plan
-                bar.update(1)
+        for n, inst in jobs:
+            finished(n, _solve_guarded(solver, inst))
     bar.close()
     return plans
 
@@ -183,20 +235,26 @@ def run_solver(
     instances: TensorDict,
     workers: int = 1,
     progress: bool = True,
+    done: dict[int, Plan] | None = None,
+    on_result: Callable[[int, Plan], None] | None = None,
 ) -> EvaluationResult:
     """Plan, validate and score every instance of a set.
 
     Args:
         solver: an object with ``solve(Instance) -> Plan`` (or ``solve_set``).
         instances: an instance set ``TensorDict [N]``.
-        workers: worker processes for per-instance solvers (``1``: in this process).
+        workers: worker processes for per-instance solvers (see the module doc for when
+            ``workers=1`` still uses one).
         progress: show a tqdm progress bar on stderr.
+        done: plans already found (index -> plan, e.g. from a journal); not solved again.
+        on_result: called with ``(index, plan)`` as each instance finishes (per-instance
+            solvers).
     """
     if int(workers) < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     N = instances.batch_size[0]
     insts = [Instance.from_tensordict(instances, n) for n in range(N)]
-    plans = _plan_all(solver, insts, instances, int(workers), progress)
+    plans = _plan_all(solver, insts, instances, int(workers), progress, done, on_result)
     paths, makespans, runtimes, rows = [], [], [], []
     statuses: Counter[str] = Counter()
     for n, (inst, plan) in enumerate(zip(insts, plans, strict=True)):
@@ -239,20 +297,75 @@ def run_solver(
 
 
 def evaluate_to_dir(
-    solver, instances: TensorDict, out: str | Path, workers: int = 1, progress: bool = True
+    solver,
+    instances: TensorDict,
+    out: str | Path,
+    workers: int = 1,
+    progress: bool = True,
+    inputs: Sequence[str | Path | None] = (),
+    overwrite: bool = False,
+    resume: bool = False,
+    run_info: dict | None = None,
 ) -> EvaluationResult:
-    """:func:`run_solver` then write the solution set, ``metrics.csv`` and ``summary.json``."""
-    res = run_solver(solver, instances, workers=workers, progress=progress)
-    save_solutions(res.solutions, out, res.rows)
-    # add the status counts and the solver name to summary.json
-    summary_path = Path(out) / "summary.json"
+    """:func:`run_solver` then write the solution set, ``metrics.csv`` and ``summary.json``.
+
+    Args:
+        solver, instances, workers, progress: as for :func:`run_solver`.
+        out: the solution set directory; it appears only once complete.
+        inputs: directories that ``out`` must not be, lie in or contain (the instance set).
+        overwrite: replace a non-empty ``out`` (or discard an unfinished run's ``.partial``).
+        resume: continue the unfinished run staged in ``.OUT.partial`` (instances it journaled
+            are not solved again).
+        run_info: what identifies the run in the journal (solver options, ...); resuming with
+            different ``run_info`` or instances is a ``ValueError``.
+
+    Raises:
+        ValueError: see :func:`maif.data.output.prepare_output_dir` and
+            :meth:`maif.evaluation.journal.Journal.open`.
+    """
+    name = getattr(solver, "name", type(solver).__name__)
+    staging = prepare_output_dir(
+        out, inputs=inputs, overwrite=overwrite, resumable=True, resume=resume
+    )
+    header = {
+        "solver": name,
+        "run": run_info or {},
+        "num_instances": int(instances.batch_size[0]),
+        "instances_sha256": instance_set_digest(instances),
+    }
+    journal = None
+    try:
+        journal, done = Journal.open(staging.tmp, header)
+        if done:
+            log.info(
+                "resuming %s: %d of %d instances already finished",
+                staging.tmp,
+                len(done),
+                header["num_instances"],
+            )
+        res = run_solver(
+            solver,
+            instances,
+            workers=workers,
+            progress=progress,
+            done=done,
+            on_result=journal.append,
+        )
+        summary_extra = {"statuses": dict(res.statuses), "solver": name}
+        write_solution_files(res.solutions, staging.tmp, res.rows, summary_extra)
+        journal.remove()
+        staging.commit()
+    except BaseException:
+        if journal is not None:
+            journal.close()
+        if not staging.resumed and (journal is None or journal.appended == 0):
+            staging.abort()  # nothing worth resuming
+        raise
     summary = res.summary
-    summary["solver"] = getattr(solver, "name", type(solver).__name__)
-    summary_path.write_text(json.dumps(summary, indent=2))
     mean = summary.get("makespan")
     log.info(
         "%s: success %.3f over %d instances; makespan %s, F_avg %s (means over successes)",
-        summary["solver"],
+        name,
         summary["success_rate"],
         summary["num_instances"],
         "n/a" if mean is None else f"{mean:.2f}",
