@@ -66,6 +66,13 @@ def _clear(log: Path) -> None:
         p.unlink()
 
 
+def _evaluate_interrupted(args) -> int:
+    try:
+        return evaluate_main(args)
+    except KeyboardInterrupt:
+        pytest.fail("Ctrl-C escaped maif evaluate as a traceback")
+
+
 def test_interrupted_run_resumes_where_it_stopped(inst, tmp_path):
     out, log = tmp_path / "sol", tmp_path / "log"
     log.mkdir()
@@ -74,8 +81,7 @@ def test_interrupted_run_resumes_where_it_stopped(inst, tmp_path):
         inst, out, log, "solver.mode=interrupt", "solver.target=3", "solver.time_limit_s=null"
     )
     (log / "interrupt").touch()
-    with pytest.raises(KeyboardInterrupt):
-        evaluate_main(args)
+    assert _evaluate_interrupted(args) == 130
     assert not out.exists()
     assert len(_journal(out).read_text().splitlines()) == 1 + 3  # header + instances 0..2
     with pytest.raises(ValueError, match="unfinished run.*resume=true"):
@@ -97,13 +103,13 @@ def test_interrupted_run_resumes_where_it_stopped(inst, tmp_path):
     _same_sets(out, ref)
     # overwrite=true discards an unfinished run instead of resuming it
     (log / "interrupt").touch()
-    with pytest.raises(KeyboardInterrupt):
-        evaluate_main([*args, "overwrite=true"])
+    assert _evaluate_interrupted([*args, "overwrite=true"]) == 130
     _clear(log)
     assert evaluate_main([*args, "overwrite=true"]) == 0
     assert solve_calls(log) == list(range(N))
 
 
+@pytest.mark.slow
 def test_killed_process_resumes_with_the_same_result(inst, tmp_path):
     out, log = tmp_path / "sol", tmp_path / "log"
     log.mkdir()

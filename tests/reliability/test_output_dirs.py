@@ -12,7 +12,6 @@ import torch
 import maif.data.solutions as solutions
 from maif.data import load_instances, save_instances
 from maif.data.cli import generate_main
-from maif.data.output import prepare_output_dir
 from maif.data.solutions import load_solutions, make_solution_set, save_solutions
 from maif.evaluation.cli import evaluate_main
 from tests.reliability._solvers import line_instances
@@ -57,9 +56,10 @@ def _evaluate(inst, out, *extra):
 def test_evaluate_refuses_to_write_into_its_input(inst, where, relation):
     before = _digest(inst)
     out = (inst / where).resolve()
-    with pytest.raises(ValueError, match=relation) as err:
-        _evaluate(inst, out, "overwrite=true")
-    assert str(out) in str(err.value) and str(inst) in str(err.value)
+    for extra in ([], ["overwrite=true"]):  # consent to overwrite does not cover an input
+        with pytest.raises(ValueError, match=relation) as err:
+            _evaluate(inst, out, *extra)
+        assert str(out) in str(err.value) and str(inst) in str(err.value)
     assert _digest(inst) == before
     assert load_instances(inst).batch_size[0] == 3
 
@@ -146,6 +146,8 @@ def test_evaluate_failing_while_writing_keeps_the_previous_set(inst, tmp_path, m
 
 
 def test_interrupted_replacement_is_restored(tmp_path):
+    from maif.data.output import prepare_output_dir
+
     d = tmp_path / "sol"
     td, rows = _solution_set(2, 3)
     save_solutions(td, d, rows)
@@ -158,6 +160,8 @@ def test_interrupted_replacement_is_restored(tmp_path):
 
 
 def test_prepare_output_dir_rules(tmp_path):
+    from maif.data.output import prepare_output_dir
+
     f = tmp_path / "file"
     f.write_text("x")
     with pytest.raises(ValueError, match="not a directory"):

@@ -74,7 +74,8 @@ def parse_overrides(argv: list[str]) -> tuple[dict, dict]:
 
 
 def evaluate_main(argv: list[str]) -> int:
-    """Entry point of ``maif evaluate``; returns the exit code (errors raise ``ValueError``)."""
+    """Entry point of ``maif evaluate``; returns the exit code (errors raise ``ValueError``;
+    Ctrl-C returns 130 and leaves the finished instances journaled for ``resume=true``)."""
     if any(a in ("-h", "--help") for a in argv):
         log.info(__doc__)
         return 0
@@ -102,15 +103,19 @@ def evaluate_main(argv: list[str]) -> int:
         if int(limit) < 1:
             raise ValueError(f"limit must be >= 1, got {limit}")
         td = td[: int(limit)]
-    evaluate_to_dir(
-        solver,
-        td,
-        top["out"],
-        workers=workers,
-        progress=flags["progress"],
-        inputs=[top["instances"]],
-        overwrite=flags["overwrite"],
-        resume=flags["resume"],
-        run_info={"options": opts, "limit": None if limit is None else int(limit)},
-    )
+    try:
+        evaluate_to_dir(
+            solver,
+            td,
+            top["out"],
+            workers=workers,
+            progress=flags["progress"],
+            inputs=[top["instances"]],
+            overwrite=flags["overwrite"],
+            resume=flags["resume"],
+            run_info={"options": opts, "limit": None if limit is None else int(limit)},
+        )
+    except KeyboardInterrupt:
+        log.error("maif evaluate: interrupted")
+        return 130
     return 0

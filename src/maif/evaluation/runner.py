@@ -333,7 +333,7 @@ def evaluate_to_dir(
         "num_instances": int(instances.batch_size[0]),
         "instances_sha256": instance_set_digest(instances),
     }
-    journal = None
+    journal, done = None, {}
     try:
         journal, done = Journal.open(staging.tmp, header)
         if done:
@@ -360,6 +360,14 @@ def evaluate_to_dir(
             journal.close()
         if not staging.resumed and (journal is None or journal.appended == 0):
             staging.abort()  # nothing worth resuming
+        elif journal is not None:
+            log.error(
+                "evaluation not finished: %d of %d instances are journaled in %s; the same "
+                "command with resume=true continues it",
+                len(done) + journal.appended,
+                header["num_instances"],
+                staging.tmp,
+            )
         raise
     summary = res.summary
     mean = summary.get("makespan")
