@@ -103,7 +103,7 @@ def test_hard_time_limit_in_runner(monkeypatch):
 
     class Sleeper:
         name = "sleeper"
-        time_limit_s = 0.01  # hard guard at 1.2 * 0.01 + 0.2 s
+        time_limit_s = 0.01  # hard guard at 0.01 + 0.2 s
 
         def solve(self, inst):
             time.sleep(30)
