@@ -180,16 +180,17 @@ def run_in_workers(
             now = time.monotonic()
             for w in busy:
                 n = w.job
-                if w.conn in ready or (w.proc.sentinel in ready and w.conn.poll()):
+                dead = w.proc.sentinel in ready
+                if w.conn in ready or (dead and w.conn.poll()):
                     try:
                         got, plan = w.conn.recv()
                     except (EOFError, OSError):
-                        pass  # died before answering: handled below
+                        dead = True  # died before answering
                     else:
                         w.job = None
                         on_result(got, plan)
                         continue
-                if w.proc.sentinel in ready or not w.proc.is_alive():
+                if dead or not w.proc.is_alive():
                     w.proc.join(timeout=5.0)
                     msg = worker_died_message(w.proc.exitcode)
                     log.error("instance %d: %s; starting another worker", n, msg)
