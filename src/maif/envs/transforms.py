@@ -26,11 +26,34 @@ __all__ = ["PreferenceTransform", "ShortestPathShaping"]
 class PreferenceTransform(Transform):
     """Writes ``"preference"`` ``[B, 2]`` at reset and carries it through the episode.
 
+    The preference is an input of preference-conditioned learners (MFC-EQ); the reward stays
+    the 2-vector ``(c, -F^i)``. Stock TorchRL algorithms (DQN, VDN, QMIX, PPO, ...) need a
+    scalar reward instead: their value estimators fail on ``[B, M, 2]`` with ``All input
+    tensors (value, reward and done states) must share a unique shape``. TorchRL's own
+    ``LineariseRewards(in_keys=[("agents", "reward")], weights=[lam, 1 - lam])`` turns it into
+    ``lam * c - (1 - lam) * F^i`` of shape ``[B, M, 1]``, one fixed preference per run (the
+    README's "Stock TorchRL algorithms on MAiF"; ``examples/torchrl_vdn.py``).
+
     Args:
         lam: a fixed ``lam`` in ``[0, 1]`` (evaluation), or ``None`` to draw ``lam`` uniformly
             in ``[0, 1)`` for every env at each of its resets (training).
         seed: seed of the transform's own RNG (sampled mode).
         out_key: where to write the preference.
+
+    Example:
+        The scalarised reward a stock algorithm trains on, at ``lam = 0.5``:
+
+        >>> from torchrl.envs import LineariseRewards, TransformedEnv
+        >>> from maif.envs import InstanceGenerator, MAiFEnv
+        >>> env = TransformedEnv(
+        ...     MAiFEnv(generator=InstanceGenerator(12, 3, 2, seed=0), batch_size=[1]),
+        ...     LineariseRewards(in_keys=[("agents", "reward")], weights=[0.5, 0.5]),
+        ... )
+        >>> td = env.reset()
+        >>> td["agents", "action"] = torch.nn.functional.one_hot(torch.tensor([[4, 4]]), 5)
+        >>> env.step(td)["next", "agents", "reward"]  # waits off the goal, in formation
+        tensor([[[-0.0375],
+                 [-0.0375]]])
     """
 
     def __init__(self, lam: float | None = None, seed: int | None = None, out_key="preference"):
