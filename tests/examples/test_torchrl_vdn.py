@@ -75,3 +75,9 @@ def test_example_trains_and_scores(tmp_path, mixer):
     assert summary["num_success"] >= 1
     assert all(math.isfinite(summary[k]) for k in ("success_rate", "makespan", "F_avg", "MIX(0.5)"))
     assert load_instances(insts).shape[0] == 3  # the input set is left as it was
+
+
+def test_example_rejects_a_set_of_another_team_size(tmp_path):
+    insts = _instances(tmp_path / "instances")  # 2 agents per instance
+    with pytest.raises(ValueError, match="has 2 agents per instance, not --agents 3"):
+        _example().main(["--instances", str(insts), "--out", str(tmp_path / "o"), "--agents", "3"])
