@@ -156,13 +156,9 @@ def train(args) -> torch.nn.Module:
         solved += int(data["next", "terminated"].sum())
         ended += int(data["next", "done"].sum())
         if i % args.log_every == 0:
+            loss_value, eps = out["loss"].item(), greedy.eps.item()
             log.info(
-                "frames %d loss %.4f eps %.3f episodes solved %d/%d",
-                frames,
-                out["loss"],
-                greedy.eps,
-                solved,
-                ended,
+                "frames %d loss %.4f eps %.3f solved %d/%d", frames, loss_value, eps, solved, ended
             )
         if args.cpu_budget_s and time.process_time() - cpu0 > args.cpu_budget_s:
             break
