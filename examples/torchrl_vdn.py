@@ -61,11 +61,10 @@ DEFAULTS = dict(
 def make_env(args, batch: int, instances=None) -> TransformedEnv:
     """MAiFEnv + the stock recipe. The flat float copy goes to its own key because
     ``ShortestPathShaping`` reads the uint8 field of view of the step it shapes."""
-    if instances is None:
-        gen = InstanceGenerator(args.map_size, args.formation_size, args.agents, seed=args.seed)
+    gen = InstanceGenerator(args.map_size, args.formation_size, args.agents, seed=args.seed)
     env = MAiFEnv(
         instances=instances,
-        generator=None if instances is not None else gen,
+        generator=gen if instances is None else None,
         batch_size=[batch],
         max_steps=args.max_steps,
     )
