@@ -17,31 +17,65 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["observe_kernel", "resolve_kernel", "reward_kernel", "step_kernel"]
+__all__ = [
+    "first_bad_index",
+    "first_bad_onehot",
+    "observe_kernel",
+    "resolve_kernel",
+    "reward_kernel",
+    "step_kernel",
+]
 
 _DR = np.array([-1, 1, 0, 0, 0], dtype=np.int64)
 _DC = np.array([0, 0, -1, 1, 0], dtype=np.int64)
 
 
 @njit(cache=True)
-def _resolve_env(b, grid, pos, onehot, action, new, collided, bad, scratch):  # pragma: no cover
+def first_bad_onehot(onehot, index):  # pragma: no cover
+    """Decode one-hot actions ``[B, M, A]`` (any numeric dtype) into ``index [B, M]`` int64.
+
+    Returns ``b * M + i`` of the first agent (row-major) whose row is not exactly one entry
+    equal to 1 with every other entry 0 (NaN and inf are neither), or ``-1`` if all are valid.
+    """
+    B, M, A = onehot.shape
+    for b in range(B):
+        for i in range(M):
+            k = -1
+            ok = True
+            for j in range(A):
+                v = onehot[b, i, j]
+                if v == 1:
+                    ok = ok and k < 0
+                    k = j
+                elif v != 0:
+                    ok = False
+            if not ok or k < 0:
+                return b * M + i
+            index[b, i] = k
+    return -1
+
+
+@njit(cache=True)
+def first_bad_index(action, n):  # pragma: no cover
+    """``b * M + i`` of the first index action ``[B, M]`` outside ``0..n-1``, or ``-1``."""
+    B, M = action.shape
+    for b in range(B):
+        for i in range(M):
+            if action[b, i] < 0 or action[b, i] >= n:
+                return b * M + i
+    return -1
+
+
+@njit(cache=True)
+def _resolve_env(b, grid, pos, action, new, collided, scratch):  # pragma: no cover
     # proposals live in new[b] (the output), ``lose`` is a [B, M] scratch: no allocation here
     H, W = grid.shape[1], grid.shape[2]
     M = pos.shape[1]
     qr = new[b, :, 0]
     qc = new[b, :, 1]
     lose = scratch[b]
-    bad[b] = 0
     for i in range(M):
-        a = 0
-        ones = 0
-        for k in range(5):
-            if onehot[b, i, k] != 0:
-                ones += 1
-                a = k
-        if ones != 1 and bad[b] == 0:
-            bad[b] = i + 1
-        action[b, i] = a
+        a = action[b, i]
         r = pos[b, i, 0] + _DR[a]
         c = pos[b, i, 1] + _DC[a]
         collided[b, i] = False
@@ -167,16 +201,15 @@ def _observe_env(b, static, pos, goal, action, fov, obs, rel, mean):  # pragma: 
 
 
 @njit(parallel=True, cache=True)
-def resolve_kernel(grid, pos, onehot, action, new, collided, bad):  # pragma: no cover
-    """Decode one-hot actions and resolve the moves of every env.
+def resolve_kernel(grid, pos, action, new, collided):  # pragma: no cover
+    """Resolve the moves of every env.
 
-    ``grid [B,H,W] bool, pos [B,M,2], onehot [B,M,5] uint8`` -> ``action [B,M]`` indices,
-    ``new [B,M,2]``, ``collided [B,M]``, and ``bad [B]``: 1 + the first agent whose action is
-    not one-hot (0 if none; the env then raises before using the result).
+    ``grid [B,H,W] bool, pos [B,M,2], action [B,M]`` int64 indices in ``0..4`` (validated by
+    the caller) -> ``new [B,M,2]``, ``collided [B,M]``.
     """
     lose = np.empty(action.shape, np.bool_)
     for b in prange(grid.shape[0]):
-        _resolve_env(b, grid, pos, onehot, action, new, collided, bad, lose)
+        _resolve_env(b, grid, pos, action, new, collided, lose)
 
 
 @njit(parallel=True, cache=True)
@@ -217,16 +250,14 @@ def step_kernel(
     static,
     pos,
     goal,
-    onehot,
+    action,
     fov,
     move,
     hit,
     stay,
     arrive,
-    action,
     new,
     collided,
-    bad,
     reward,
     deviation,
     all_on,
@@ -241,11 +272,11 @@ def step_kernel(
     """``resolve_kernel``, ``reward_kernel`` and ``observe_kernel`` fused, env by env, for envs
     without a formation switch; also advances ``step_count [B]`` and writes the episode flags:
     ``flags [3, B, 1]`` (done, terminated, truncated at ``max_steps``) and their per-agent copies
-    ``agent_flags [2, B, M, 1]`` (done, terminated)."""
+    ``agent_flags [3, B, M, 1]`` (done, terminated, truncated)."""
     lose = np.empty(action.shape, np.bool_)
     diff = np.empty((pos.shape[0], 2, pos.shape[1]), np.int64)
     for b in prange(pos.shape[0]):
-        _resolve_env(b, grid, pos, onehot, action, new, collided, bad, lose)
+        _resolve_env(b, grid, pos, action, new, collided, lose)
         _reward_env(
             b, new, goal, action, collided, move, hit, stay, arrive, reward, deviation, all_on, diff
         )
@@ -259,3 +290,4 @@ def step_kernel(
         for i in range(pos.shape[1]):
             agent_flags[0, b, i, 0] = term or trunc
             agent_flags[1, b, i, 0] = term
+            agent_flags[2, b, i, 0] = trunc

@@ -9,13 +9,24 @@ Batch ``[B]`` of environments, each with a group ``"agents"`` of ``M`` agents (b
 * **sampled** — ``MAiFEnv(generator=InstanceGenerator(...), batch_size=[B])``: every reset
   draws fresh instances from the generator.
 
-Partial resets go through ``"_reset"`` (a ``[B, 1]`` mask), as TorchRL's collectors send them.
-The environment never reads ``"preference"``; :class:`maif.envs.PreferenceTransform` writes it.
+Partial resets go through ``"_reset"`` (a ``[B, 1]`` bool mask), as TorchRL's collectors send
+them; partial steps through ``"_step"`` (a ``[B, 1]`` bool mask, as ``rollout(...,
+break_when_all_done=True)`` sends it): envs left out keep their state. An env whose episode
+ended must be reset before it is stepped again (``step_and_maybe_reset`` and the collectors do
+this). The environment never reads ``"preference"``; :class:`maif.envs.PreferenceTransform`
+writes it.
+
+TorchRL conventions (as its VMAS and PettingZoo wrappers): one group ``"agents"`` listed by
+:attr:`MAiFEnv.group_map` (``MarlGroupMapType.ALL_IN_ONE_GROUP``), :attr:`MAiFEnv.n_agents`,
+:attr:`MAiFEnv.agent_names`; one-hot ``int64`` actions by default or index actions with
+``categorical_actions=True``; the group carries ``done``, ``terminated`` and ``truncated``; every
+returned tensor is a copy, so editing it never changes the env's state.
 """
 
 from __future__ import annotations
 
 import logging
+import numbers
 from pathlib import Path
 from typing import Literal
 
@@ -38,9 +49,17 @@ from maif.envs.observation import (
 from maif.metrics import formation_shares
 
 try:  # compiled CPU step (optional dependency numba: the "fast" / "dev" extras)
-    from maif.envs._numba_step import observe_kernel, resolve_kernel, reward_kernel, step_kernel
+    from maif.envs._numba_step import (
+        first_bad_index,
+        first_bad_onehot,
+        observe_kernel,
+        resolve_kernel,
+        reward_kernel,
+        step_kernel,
+    )
 except ImportError:  # pragma: no cover - exercised where numba is missing
     observe_kernel = resolve_kernel = reward_kernel = step_kernel = None
+    first_bad_index = first_bad_onehot = None
 
 __all__ = ["MAiFEnv", "REWARD_MOVE", "REWARD_COLLISION", "REWARD_GOAL", "REWARD_STAY_ON_GOAL"]
 
@@ -51,6 +70,15 @@ REWARD_COLLISION = -0.5
 REWARD_GOAL = 3.0
 REWARD_STAY_ON_GOAL = 0.0
 _NO_SWITCH = 0  # switch_step of an env without a switch: never reached, never pending
+NUM_ACTIONS = 5
+_DEFAULT_FOV = 9
+_ACTION_NAMES = "0 up, 1 down, 2 left, 3 right, 4 wait"
+#: per-env state that a partial step (``"_step"`` mask) keeps for the envs it leaves out
+_EPISODE_STATE = ("position", "goal", "step_count", "_last_action", "_static", "_goal_offsets")
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, numbers.Integral) and not isinstance(x, bool)
 
 
 class MAiFEnv(EnvBase):
@@ -62,14 +90,28 @@ class MAiFEnv(EnvBase):
         generator: an :class:`~maif.envs.InstanceGenerator` with a fixed agent count (or pass
             ``num_agents``).
         batch_size: ``[B]`` (or an int).
-        num_agents: agent count in sampled mode when the generator has a range.
-        fov: odd field-of-view size ``L >= 3`` (default 9).
-        max_steps: truncation horizon (default 256).
+        num_agents: agent count in sampled mode when the generator has a range (an int in
+            that range); in instance-set mode it must equal the set's agent count.
+        fov: odd field-of-view size ``L``, ``3 <= L <= max(9, 2 * max(H, W) - 1)`` (default
+            9; a window wider than ``2 * max(H, W) - 1`` would only add cells outside the map).
+        max_steps: truncation horizon, an int ``>= 1`` (default 256).
         device: where the state and the tensordicts live.
         seed: optional seed (see :meth:`set_seed`).
         backend: ``"torch"`` (vectorised tensor code, any device), ``"numba"`` (compiled CPU
             kernels, several times faster) or ``"auto"`` (numba on CPU when installed). Both
-            give identical episodes.
+            give identical episodes and raise identical errors.
+        categorical_actions: ``False`` (default): ``("agents", "action")`` is one-hot
+            ``[B, M, 5]`` int64 (``OneHot`` spec; any dtype is accepted whose rows hold exactly
+            one 1 and zeros). ``True``: index actions ``[B, M]`` int64 in ``0..4``
+            (``Categorical`` spec), as TorchRL's VMAS wrapper offers. Invalid actions raise a
+            ``ValueError`` naming the env, the agent and the value, before any state changes.
+
+    Attributes:
+        group_map: ``{"agents": ["agent_0", ..., "agent_{M-1}"]}``, TorchRL's
+            ``MarlGroupMapType.ALL_IN_ONE_GROUP`` layout (the name is the group key of every
+            per-agent entry).
+        agent_names: ``["agent_0", ...]``, in the order of the group dim.
+        n_agents: ``M`` (also ``num_agents``).
 
     Example:
         >>> from maif.envs import InstanceGenerator, MAiFEnv
@@ -77,6 +119,11 @@ class MAiFEnv(EnvBase):
         >>> td = env.rollout(3)
         >>> td["agents", "observation"].shape, td["next", "agents", "reward"].shape
         (torch.Size([2, 3, 5, 6, 9, 9]), torch.Size([2, 3, 5, 2]))
+        >>> env.group_map["agents"][:2], env.n_agents
+        (['agent_0', 'agent_1'], 5)
+        >>> env = MAiFEnv(generator=InstanceGenerator(16, 4, 5, seed=0), categorical_actions=True)
+        >>> env.rand_action(env.reset())["agents", "action"].shape
+        torch.Size([1, 5])
     """
 
     batch_locked = True
@@ -88,11 +135,12 @@ class MAiFEnv(EnvBase):
         generator: InstanceGenerator | None = None,
         batch_size: torch.Size | list[int] | int = (1,),
         num_agents: int | None = None,
-        fov: int = 9,
+        fov: int = _DEFAULT_FOV,
         max_steps: int = 256,
         device: torch.device | str = "cpu",
         seed: int | None = None,
         backend: Literal["auto", "torch", "numba"] = "auto",
+        categorical_actions: bool = False,
     ) -> None:
         if isinstance(batch_size, int):
             batch_size = [batch_size]
@@ -101,12 +149,28 @@ class MAiFEnv(EnvBase):
             raise ValueError(f"batch_size must be [B] with B >= 1, got {list(batch_size)}")
         if (instances is None) == (generator is None):
             raise ValueError("give exactly one of instances= (a set or directory) or generator=")
-        if not isinstance(fov, int) or fov < 3 or fov % 2 == 0:
-            raise ValueError(f"field of view must be an odd int >= 3, got {fov!r}")
-        if max_steps < 1:
-            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        if not _is_int(fov) or fov < 3 or fov % 2 == 0:
+            raise ValueError(
+                f"fov={fov!r} is not a valid field of view: fov must be an odd int >= 3 (the "
+                "side of the square window around each agent, e.g. 9)"
+            )
+        if not _is_int(max_steps) or max_steps < 1:
+            raise ValueError(
+                f"max_steps={max_steps!r} is not a valid horizon: max_steps must be an int >= 1 "
+                "(the step at which an episode is truncated, e.g. 256)"
+            )
+        if num_agents is not None and (not _is_int(num_agents) or num_agents < 1):
+            raise ValueError(
+                f"num_agents={num_agents!r} is not a valid agent count: num_agents must be an "
+                "int >= 1 (or None: the instance set's or the generator's count)"
+            )
         if backend not in ("auto", "torch", "numba"):
             raise ValueError(f"backend must be 'auto', 'torch' or 'numba', got {backend!r}")
+        if not isinstance(categorical_actions, bool):
+            raise ValueError(
+                f"categorical_actions={categorical_actions!r} must be a bool: False for one-hot "
+                "actions [B, M, 5], True for index actions [B, M]"
+            )
         super().__init__(device=device, batch_size=batch_size)
         cpu = self.device.type == "cpu"
         if backend == "numba" and (not cpu or resolve_kernel is None):
@@ -117,8 +181,9 @@ class MAiFEnv(EnvBase):
         self._numba = backend == "numba" or (
             backend == "auto" and cpu and resolve_kernel is not None
         )
-        self.fov = fov
+        self.fov = fov = int(fov)
         self.max_steps = int(max_steps)
+        self.categorical_actions = categorical_actions
         self._pad = fov // 2
         self.generator = generator
         if instances is not None:
@@ -128,24 +193,59 @@ class MAiFEnv(EnvBase):
                 validate_instances(instances)
             self.instances = instances.to(self.device)
             self.num_agents = int(self.instances["starts"].shape[1])
+            if num_agents is not None and num_agents != self.num_agents:
+                raise ValueError(
+                    f"num_agents={num_agents} disagrees with the instance set, whose instances "
+                    f"have {self.num_agents} agents: leave num_agents out in instance-set mode"
+                )
             self.H, self.W = self.instances["grid"].shape[-2:]
             self.dynamic = "goals_switch" in self.instances.keys()
             self._cursor: int | None = None
         else:
             M = num_agents if num_agents is not None else generator.num_agents
-            if not isinstance(M, int):
+            if not _is_int(M):
                 raise ValueError(
                     f"the generator samples agent counts in {generator.num_agents}; a batched "
                     "env needs one: pass num_agents="
                 )
+            lo, hi = (M, M) if _is_int(generator.num_agents) else generator.num_agents
+            if not lo <= M <= hi:
+                raise ValueError(
+                    f"num_agents={M} is outside the generator's agent counts {lo}..{hi}: pass "
+                    "a num_agents in that range (the generator checks that it fits the corner)"
+                )
             self.instances = None
-            self.num_agents = M
+            self.num_agents = int(M)
             self.H = self.W = generator.max_map_size
             self.dynamic = generator.dynamic
+        largest = max(_DEFAULT_FOV, 2 * max(self.H, self.W) - 1)
+        if fov > largest:
+            raise ValueError(
+                f"fov={fov} is larger than the {self.H}x{self.W} map needs: fov must be an odd "
+                f"int in 3..{largest} (a window of 2 * max(H, W) - 1 already sees the whole map "
+                f"from every cell, more only adds cells outside it; {_DEFAULT_FOV} always works)"
+            )
         self._make_specs()
         self._alloc_state()
         if seed is not None:
             self.set_seed(seed)
+
+    # ------------------------------------------------------------------ group metadata
+    @property
+    def n_agents(self) -> int:
+        """``M``, the agent count of every env (TorchRL's multi-agent wrappers' name)."""
+        return self.num_agents
+
+    @property
+    def agent_names(self) -> list[str]:
+        """``["agent_0", ..., "agent_{M-1}"]`` in the order of the group dim (a new list)."""
+        return [f"agent_{i}" for i in range(self.num_agents)]
+
+    @property
+    def group_map(self) -> dict[str, list[str]]:
+        """``{"agents": agent_names}``: every agent in one group, as TorchRL's
+        ``MarlGroupMapType.ALL_IN_ONE_GROUP.get_group_map(agent_names)`` (a new dict)."""
+        return {"agents": self.agent_names}
 
     # ------------------------------------------------------------------ specs
     def _make_specs(self) -> None:
@@ -165,10 +265,12 @@ class MAiFEnv(EnvBase):
             shape=(B,),
             device=dev,
         )
+        if self.categorical_actions:
+            action = Categorical(NUM_ACTIONS, bm, dtype=torch.int64, device=dev)
+        else:  # int64 as TorchRL's VMAS wrapper and what QValueModule / EGreedyModule write
+            action = OneHot(NUM_ACTIONS, (*bm, NUM_ACTIONS), dtype=torch.int64, device=dev)
         self.action_spec = Composite(
-            agents=Composite(action=OneHot(5, (*bm, 5), device=dev), shape=bm, device=dev),
-            shape=(B,),
-            device=dev,
+            agents=Composite(action=action, shape=bm, device=dev), shape=(B,), device=dev
         )
         self.reward_spec = Composite(
             agents=Composite(
@@ -185,7 +287,9 @@ class MAiFEnv(EnvBase):
             done=flag(B),
             terminated=flag(B),
             truncated=flag(B),
-            agents=Composite(done=flag(*bm), terminated=flag(*bm), shape=bm, device=dev),
+            agents=Composite(
+                done=flag(*bm), terminated=flag(*bm), truncated=flag(*bm), shape=bm, device=dev
+            ),
             shape=(B,),
             device=dev,
         )
@@ -207,6 +311,8 @@ class MAiFEnv(EnvBase):
         self._goal_offsets = torch.zeros(B, M, M, 2, dtype=torch.float32, device=dev)
         #: index of the instance each env plays (instance-set mode; -1 when sampled)
         self.instance_index = torch.full((B,), -1, dtype=torch.int64, device=dev)
+        #: (done, terminated, truncated) ``[3, B, 1]`` of each env's last step; False at reset
+        self._flags = torch.zeros(3, B, 1, dtype=torch.bool, device=dev)
 
     # ------------------------------------------------------------------ seeding
     def _set_seed(self, seed: int | None) -> None:
@@ -241,10 +347,7 @@ class MAiFEnv(EnvBase):
     def _load(self, envs: torch.Tensor, inst: TensorDictBase) -> None:
         p = self._pad
         self.grid[envs] = inst["grid"]
-        # copy on write: earlier observations share these tensors (handed out without a clone)
-        self.position = self.position.clone()
         self.position[envs] = inst["starts"]
-        self.goal = self.goal.clone()
         self.goal[envs] = inst["goals"]
         if "goals_switch" in inst.keys():
             self.goals_switch[envs] = inst["goals_switch"]
@@ -252,57 +355,168 @@ class MAiFEnv(EnvBase):
         else:
             self.switch_step[envs] = _NO_SWITCH
         self.step_count[envs] = 0
+        self._flags[:, envs] = False
         self._last_action[envs] = -1
         self._static[envs] = static_layers(inst["grid"], inst["goals"], p)
         self._goal_offsets[envs] = offsets(inst["goals"])
 
+    def _mask(self, tensordict: TensorDictBase, key: str) -> torch.Tensor | None:
+        """The env mask ``[B]`` of a ``"_reset"`` / ``"_step"`` entry (None if absent)."""
+        mask = tensordict.get(key, None)
+        B = self.batch_size[0]
+        if mask is None:
+            agent_mask = tensordict.get(("agents", key), None)
+            if agent_mask is None:
+                return None
+            if agent_mask.dtype != torch.bool or agent_mask.numel() != B * self.num_agents:
+                raise ValueError(
+                    f"('agents', {key!r}) must be a bool mask of shape {[B, self.num_agents, 1]}"
+                    f", got {agent_mask.dtype} of shape {list(agent_mask.shape)}"
+                )
+            return agent_mask.reshape(B, -1).any(-1)
+        if mask.dtype != torch.bool or mask.numel() != B:
+            raise ValueError(
+                f"{key!r} must be a bool mask of shape {[B, 1]} (True: the env to "
+                f"{key[1:]}), got {mask.dtype} of shape {list(mask.shape)}: an integer mask "
+                "would be read as env indices"
+            )
+        return mask.reshape(B)
+
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         B = self.batch_size[0]
-        mask = None
-        if tensordict is not None:
-            mask = tensordict.get("_reset", None)
-            if mask is None:
-                agent_mask = tensordict.get(("agents", "_reset"), None)
-                if agent_mask is not None:
-                    mask = agent_mask.reshape(B, -1).any(-1)
-        if mask is None:
-            envs = torch.arange(B, device=self.device)
-        else:
-            envs = mask.reshape(B).nonzero().squeeze(-1)
+        mask = None if tensordict is None else self._mask(tensordict, "_reset")
+        envs = torch.arange(B, device=self.device) if mask is None else mask.nonzero().squeeze(-1)
         if envs.numel():
             self._load(envs, self._next_instances(envs))
         zeros = torch.zeros(B, 1, dtype=torch.bool, device=self.device)
         flags = torch.zeros(B, self.num_agents, 1, dtype=torch.bool, device=self.device)
-        out = self._observe(
+        return self._observe(
             root={"done": zeros, "terminated": zeros.clone(), "truncated": zeros.clone()},
-            agents={"done": flags, "terminated": flags.clone()},
+            agents={"done": flags, "terminated": flags.clone(), "truncated": flags.clone()},
         )
-        return out
 
-    # ------------------------------------------------------------------ step
+    # ------------------------------------------------------------------ actions
+    def _bad_action(self, b: int, i: int, action: torch.Tensor) -> ValueError:
+        value = action[b, i].tolist()
+        if self.categorical_actions:
+            what = f"not an action index in 0..{NUM_ACTIONS - 1} ({_ACTION_NAMES})"
+        else:
+            what = (
+                "not one-hot (exactly one entry equal to 1, the others 0, no NaN/inf; entry k "
+                f"is action k: {_ACTION_NAMES})"
+            )
+        return ValueError(f"action of agent {i} in env {b} is {what}: got {value}")
+
     def _action_index(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """The step's actions as a new int64 index tensor ``[B, M]``, after checking them.
+
+        One rule for both backends, checked before anything changes: one-hot rows hold exactly
+        one entry equal to 1 and zeros elsewhere (any dtype; NaN / inf are invalid); index
+        actions are integers in ``0..4``. The error names the first bad (env, agent) in
+        row-major order and its value.
+        """
         action = tensordict.get(("agents", "action"), None)
         if action is None:
             raise ValueError("the step tensordict has no ('agents', 'action') entry")
-        shape = (self.batch_size[0], self.num_agents, 5)
+        B, M = self.batch_size[0], self.num_agents
+        if self.categorical_actions:
+            shape, other, kind = (B, M), (B, M, NUM_ACTIONS), "index actions"
+            hint = "one-hot actions? this env has categorical_actions=True"
+        else:
+            shape, other, kind = (B, M, NUM_ACTIONS), (B, M), "one-hot"
+            hint = "index actions? build the env with categorical_actions=True"
         if tuple(action.shape) != shape:
             raise ValueError(
-                f"('agents', 'action') must be one-hot of shape {list(shape)}, got "
-                f"{list(action.shape)}"
+                f"('agents', 'action') must be {kind} of shape {list(shape)}, got "
+                f"{list(action.shape)}" + (f" ({hint})" if tuple(action.shape) == other else "")
             )
-        bad = action.to(torch.int64).sum(-1) != 1
-        if bool(bad.any()):
-            b, i = bad.nonzero()[0].tolist()
-            raise ValueError(f"action of agent {i} in env {b} is not one-hot: {action[b, i]}")
-        return action.to(torch.int64).argmax(-1)
-
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        if self._numba and not self.dynamic:  # goals cannot change: one fused kernel
-            return self._step_fused(tensordict)
-        if self._numba:
-            a, new, collided = self._resolve_numba(tensordict)
+        action = action.detach()
+        if self.categorical_actions:
+            dt = action.dtype
+            if dt.is_floating_point or dt.is_complex or dt == torch.bool:
+                raise ValueError(
+                    f"('agents', 'action') index actions must be an integer tensor, got "
+                    f"{action.dtype} (use .long())"
+                )
+            index = action.to(torch.int64, copy=True)  # the env's own copy
+            if self._numba:
+                flat = first_bad_index(index.numpy(), NUM_ACTIONS)
+            else:
+                bad = ((index < 0) | (index >= NUM_ACTIONS)).flatten()
+                flat = int(bad.to(torch.uint8).argmax()) if bool(bad.any()) else -1
+        elif self._numba:
+            index = torch.empty(B, M, dtype=torch.int64)
+            onehot = action
+            if onehot.dtype in (torch.float16, torch.bfloat16):  # exact in float32
+                onehot = onehot.to(torch.float32)
+            flat = first_bad_onehot(onehot.numpy(), index.numpy())
         else:
-            a = self._action_index(tensordict)
+            ones = action == 1
+            bad = (ones.sum(-1) != 1) | ((action != 0) & ~ones).any(-1)
+            flat = int(bad.flatten().to(torch.uint8).argmax()) if bool(bad.any()) else -1
+            index = ones.to(torch.uint8).argmax(-1)
+        if flat >= 0:
+            raise self._bad_action(flat // M, flat % M, action)
+        return index
+
+    def _check_not_finished(self, stepped: torch.Tensor | None) -> None:
+        done = self._flags[0, :, 0]
+        if stepped is not None:
+            done = done & stepped
+        if not (done.numpy().any() if self._numba else bool(done.any())):
+            return
+        envs = done.nonzero().squeeze(-1).tolist()
+        shown = f"{envs[:20]}" + (f" (and {len(envs) - 20} more)" if len(envs) > 20 else "")
+        raise RuntimeError(
+            f"envs {shown} finished their episode (done) and were stepped again without a "
+            "reset: reset them first (env.reset(td) with a '_reset' mask, or "
+            "env.step_and_maybe_reset(td) as TorchRL's collectors do), or leave them out of "
+            "the step with a '_step' mask (as rollout(..., break_when_all_done=True) does)"
+        )
+
+    # ------------------------------------------------------------------ step
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        a = self._action_index(tensordict)
+        stepped = self._mask(tensordict, "_step")
+        if stepped is not None and bool(stepped.all()):
+            stepped = None
+        self._check_not_finished(stepped)
+        if stepped is None:
+            return self._step_all(a)
+        # a partial step: step every env, then put back the state of the envs left out; their
+        # entries describe their unchanged state (zero reward, their last flags)
+        skip = ~stepped
+        kept = {name: getattr(self, name)[skip].clone() for name in _EPISODE_STATE}
+        kept_flags = self._flags[:, skip].clone()
+        out = self._step_all(a)
+        for name, value in kept.items():
+            getattr(self, name)[skip] = value
+        self._flags[:, skip] = kept_flags
+        M = self.num_agents
+        done, terminated, truncated = self._flags
+        flags = self._flags[:, :, None].expand(-1, -1, M, -1)
+        still = self._observe(
+            root={"done": done, "terminated": terminated, "truncated": truncated},
+            agents={
+                "reward": torch.zeros_like(out["agents", "reward"]),
+                "done": flags[0],
+                "terminated": flags[1],
+                "truncated": flags[2],
+            },
+        )
+        out[skip] = still[skip]
+        return out
+
+    def _step_all(self, a: torch.Tensor) -> TensorDictBase:
+        if self._numba and not self.dynamic:  # goals cannot change: one fused kernel
+            return self._step_fused(a)
+        if self._numba:
+            new = torch.empty_like(self.position)
+            collided = torch.empty(a.shape, dtype=torch.bool)
+            resolve_kernel(
+                self.grid.numpy(), self.position.numpy(), a.numpy(), new.numpy(), collided.numpy()
+            )
+        else:
             new, collided = resolve_moves(self.grid, self.position, a)
         self.position = new
         self._last_action = a
@@ -342,6 +556,7 @@ class MAiFEnv(EnvBase):
         terminated = all_on_goal & ~pending
         truncated = (self.step_count >= self.max_steps)[:, None] & ~terminated
         done = terminated | truncated
+        self._flags = torch.stack([done, terminated, truncated])
         M = self.num_agents
         return self._observe(
             deviation,
@@ -350,6 +565,7 @@ class MAiFEnv(EnvBase):
                 "reward": reward,
                 "done": done[:, None].expand(-1, M, 1).clone(),
                 "terminated": terminated[:, None].expand(-1, M, 1).clone(),
+                "truncated": truncated[:, None].expand(-1, M, 1).clone(),
             },
         )
 
@@ -365,60 +581,14 @@ class MAiFEnv(EnvBase):
         now = (self.step_count == self.switch_step).nonzero().squeeze(-1)
         if now.numel() == 0:
             return
-        self.goal = self.goal.clone()  # copy on write, as in _load
         self.goal[now] = self.goals_switch[now]
         self._static[now] = static_layers(self.grid[now], self.goal[now], self._pad)
         self._goal_offsets[now] = offsets(self.goal[now])
 
-    # ------------------------------------------------------------------ observation
-    def _onehot(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
-        """The step's action and a uint8 view of it, after checking its shape."""
-        action = tensordict.get(("agents", "action"), None)
-        if action is None:
-            raise ValueError("the step tensordict has no ('agents', 'action') entry")
-        B, M = self.batch_size[0], self.num_agents
-        if tuple(action.shape) != (B, M, 5):
-            raise ValueError(
-                f"('agents', 'action') must be one-hot of shape {[B, M, 5]}, got "
-                f"{list(action.shape)}"
-            )
-        onehot = action.view(torch.uint8) if action.dtype == torch.bool else action.to(torch.uint8)
-        return action, onehot.contiguous()
-
-    @staticmethod
-    def _raise_bad(bad: torch.Tensor, action: torch.Tensor) -> None:
-        """Raise for the first env of ``bad`` (a kernel's 1 + first bad agent, 0 if none)."""
-        b = int(bad.nonzero()[0])
-        i = int(bad[b]) - 1
-        raise ValueError(f"action of agent {i} in env {b} is not one-hot: {action[b, i]}")
-
-    def _resolve_numba(self, tensordict: TensorDictBase):
-        action, onehot = self._onehot(tensordict)
-        B, M = self.batch_size[0], self.num_agents
-        a = torch.empty(B, M, dtype=torch.int64)
-        new = torch.empty_like(self.position)
-        collided = torch.empty(B, M, dtype=torch.bool)
-        bad = torch.empty(B, dtype=torch.int64)
-        resolve_kernel(
-            self.grid.numpy(),
-            self.position.numpy(),
-            onehot.numpy(),
-            a.numpy(),
-            new.numpy(),
-            collided.numpy(),
-            bad.numpy(),
-        )
-        if bad.numpy().any():  # numpy: torch's any() costs ~10x more on this hot path
-            self._raise_bad(bad, action)
-        return a, new, collided
-
-    def _step_fused(self, tensordict: TensorDictBase):
-        action, onehot = self._onehot(tensordict)
+    def _step_fused(self, a: torch.Tensor):
         B, M, L = self.batch_size[0], self.num_agents, self.fov
-        a = torch.empty(B, M, dtype=torch.int64)
         new = torch.empty_like(self.position)
         collided = torch.empty(B, M, dtype=torch.bool)
-        bad = torch.empty(B, dtype=torch.int64)
         reward = torch.empty(B, M, 2)
         deviation = torch.empty(B, 1)
         all_on_goal = torch.empty(B, 1, dtype=torch.bool)
@@ -426,22 +596,20 @@ class MAiFEnv(EnvBase):
         rel = torch.empty(B, M, M, 4)
         mean = torch.empty(B, M, 5)
         flags = torch.empty(3, B, 1, dtype=torch.bool)
-        agent_flags = torch.empty(2, B, M, 1, dtype=torch.bool)
+        agent_flags = torch.empty(3, B, M, 1, dtype=torch.bool)
         step_kernel(
             self.grid.numpy(),
             self._static.numpy(),
             self.position.numpy(),
             self.goal.numpy(),
-            onehot.numpy(),
+            a.numpy(),
             L,
             REWARD_MOVE,
             REWARD_COLLISION,
             REWARD_STAY_ON_GOAL,
             REWARD_GOAL,
-            a.numpy(),
             new.numpy(),
             collided.numpy(),
-            bad.numpy(),
             reward.numpy(),
             deviation.numpy(),
             all_on_goal.numpy(),
@@ -453,19 +621,23 @@ class MAiFEnv(EnvBase):
             flags.numpy(),
             agent_flags.numpy(),
         )
-        if bad.numpy().any():  # numpy: torch's any() costs ~10x more on this hot path
-            self.step_count -= 1  # the kernel counted a step that is not taken
-            self._raise_bad(bad, action)
         self.position = new
         self._last_action = a
+        self._flags = flags.clone()  # the returned flags are views of ``flags``: the user's
         done, terminated, truncated = flags
         return self._observe(
             deviation,
             views=(obs, rel, mean),
             root={"done": done, "terminated": terminated, "truncated": truncated},
-            agents={"reward": reward, "done": agent_flags[0], "terminated": agent_flags[1]},
+            agents={
+                "reward": reward,
+                "done": agent_flags[0],
+                "terminated": agent_flags[1],
+                "truncated": agent_flags[2],
+            },
         )
 
+    # ------------------------------------------------------------------ observation
     def _observe(
         self,
         deviation: torch.Tensor | None = None,
@@ -476,7 +648,7 @@ class MAiFEnv(EnvBase):
         """The observation tensordict, plus the ``root`` / ``agents`` entries of a step.
 
         ``views`` are ``(observation, relative_position, mean_action)`` already computed by
-        the fused kernel.
+        the fused kernel. Every tensor it returns is new (none is a view of the env's state).
         """
         B, M = self.batch_size[0], self.num_agents
         if deviation is None:  # at reset
@@ -511,8 +683,9 @@ class MAiFEnv(EnvBase):
                 "observation": obs,
                 "relative_position": rel,
                 "mean_action": mean,
-                "position": self.position,  # never written in place (copy on write)
-                "goal": self.goal,
+                # copies: the caller may edit what it gets, the env's state stays its own
+                "position": self.position.clone(),
+                "goal": self.goal.clone(),
                 **(agents or {}),
             },
             batch_size=torch.Size([B, M]),
