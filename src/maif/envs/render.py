@@ -243,10 +243,14 @@ def rollout_frames(
 
     td = env.reset()
     frames = [render_env(env, index, cell)]
+    finished = torch.zeros(td.shape[0], 1, dtype=torch.bool, device=td.device)
     for _ in range(max_steps):
+        if bool(finished.any()):  # other envs of the batch that ended sit out
+            td.set("_step", ~finished)
         td = env.step(policy(td))
         frames.append(render_env(env, index, cell))
-        if bool(td["next", "done"].reshape(-1)[index]):
+        finished = finished | td["next", "done"].reshape(-1, 1)
+        if bool(finished[index]):
             break
         td = step_mdp(td)
     return frames

@@ -123,6 +123,8 @@ def _rollout(env, policy, max_steps: int, stochastic: bool) -> dict[str, torch.T
         finished = torch.zeros(n, dtype=torch.bool)
         makespan = torch.full((n,), -1, dtype=torch.int64)
         for t in range(1, max_steps + 1):
+            if bool(finished.any()):  # finished envs sit out (the env refuses to step them)
+                td.set("_step", ~finished[:, None].to(td.device))
             td = env.step(policy(td))
             nxt = td["next"]
             pos = nxt["agents", "position"].cpu()
