@@ -10,11 +10,11 @@ Batch ``[B]`` of environments, each with a group ``"agents"`` of ``M`` agents (b
   draws fresh instances from the generator.
 
 Partial resets go through ``"_reset"`` (a ``[B, 1]`` bool mask), as TorchRL's collectors send
-them; partial steps through ``"_step"`` (a ``[B, 1]`` bool mask, as ``rollout(...,
-break_when_all_done=True)`` sends it): envs left out keep their state. An env whose episode
-ended must be reset before it is stepped again (``step_and_maybe_reset`` and the collectors do
-this). The environment never reads ``"preference"``; :class:`maif.envs.PreferenceTransform`
-writes it.
+them; partial steps through ``"_step"`` (a ``[B, 1]`` bool mask, TorchRL's partial-step entry):
+envs left out keep their state, and their entries describe it (zero reward). An env whose
+episode ended must be reset before it is stepped again (``step_and_maybe_reset`` and the
+collectors do this). The environment never reads ``"preference"``;
+:class:`maif.envs.PreferenceTransform` writes it.
 
 TorchRL conventions (as its VMAS and PettingZoo wrappers): one group ``"agents"`` listed by
 :attr:`MAiFEnv.group_map` (``MarlGroupMapType.ALL_IN_ONE_GROUP``), :attr:`MAiFEnv.n_agents`,
@@ -471,7 +471,7 @@ class MAiFEnv(EnvBase):
             f"envs {shown} finished their episode (done) and were stepped again without a "
             "reset: reset them first (env.reset(td) with a '_reset' mask, or "
             "env.step_and_maybe_reset(td) as TorchRL's collectors do), or leave them out of "
-            "the step with a '_step' mask (as rollout(..., break_when_all_done=True) does)"
+            "the step with a '_step' mask ([B, 1] bool, False for the envs that sit out)"
         )
 
     # ------------------------------------------------------------------ step
