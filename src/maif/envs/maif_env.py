@@ -208,7 +208,8 @@ class MAiFEnv(EnvBase):
                     f"the generator samples agent counts in {generator.num_agents}; a batched "
                     "env needs one: pass num_agents="
                 )
-            lo, hi = (M, M) if _is_int(generator.num_agents) else generator.num_agents
+            counts = generator.num_agents
+            lo, hi = (counts, counts) if _is_int(counts) else counts
             if not lo <= M <= hi:
                 raise ValueError(
                     f"num_agents={M} is outside the generator's agent counts {lo}..{hi}: pass "
