@@ -96,22 +96,34 @@ def test_deviation_properties(p, data):
     st.integers(1, 4),
     st.booleans(),
     st.integers(0, 10_000),
+    st.booleans(),
 )
-def test_numba_and_torch_backends_give_identical_episodes(L, f, M, B, dynamic, seed):
+def test_numba_and_torch_backends_give_identical_episodes(L, f, M, B, dynamic, seed, categorical):
+    """Identical episodes, one-hot or index actions alike (invalid actions:
+    ``tests/reliability/test_env_actions.py``)."""
     from maif.envs import InstanceGenerator, MAiFEnv
 
     M = min(M, f * f)
 
     def env(backend):
         gen = InstanceGenerator(L, f, M, density=0.2, dynamic=dynamic, switch_step=3, seed=seed)
-        return MAiFEnv(generator=gen, batch_size=[B], max_steps=12, backend=backend, fov=5)
+        return MAiFEnv(
+            generator=gen,
+            batch_size=[B],
+            max_steps=12,
+            backend=backend,
+            fov=5,
+            categorical_actions=categorical,
+        )
 
     e1, e2 = env("torch"), env("numba")
     t1, t2 = e1.reset(), e2.reset()
     assert (t1 == t2).all()
     g = torch.Generator().manual_seed(seed)
     for _ in range(20):
-        a = torch.nn.functional.one_hot(torch.randint(0, 5, (B, M), generator=g), 5).bool()
+        a = torch.randint(0, 5, (B, M), generator=g)
+        if not categorical:
+            a = torch.nn.functional.one_hot(a, 5)
         t1.set(("agents", "action"), a)
         t2.set(("agents", "action"), a.clone())
         (s1, t1), (s2, t2) = e1.step_and_maybe_reset(t1), e2.step_and_maybe_reset(t2)
