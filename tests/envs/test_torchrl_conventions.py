@@ -127,3 +127,35 @@ def test_editing_returned_tensors_never_changes_the_env(backend, dynamic):
     out = clean.step(t1.select().set(("agents", "action"), a))["next"]
     ptrs = {s.untyped_storage().data_ptr() for s in state}
     assert not ptrs & {t.untyped_storage().data_ptr() for t in _leaves(out)}
+
+
+@pytest.mark.parametrize("exploration", ["greedy", "boltzmann", "epsilon"])
+def test_maif_policies_drive_a_categorical_env(exploration):
+    from torchrl.envs import TransformedEnv
+
+    from maif.envs import PreferenceTransform
+    from maif.modules import make_mfq_policy, make_mfq_value_network
+
+    def env(categorical):
+        gen = InstanceGenerator(10, 3, 4, density=0.1, seed=0)
+        base = MAiFEnv(generator=gen, batch_size=[2], seed=0, categorical_actions=categorical)
+        return TransformedEnv(base, PreferenceTransform(lam=0.5))
+
+    net = make_mfq_value_network()
+    index = make_mfq_policy(net, exploration=exploration, action_space="categorical", eps_init=0.5)
+    onehot = make_mfq_policy(net, exploration="greedy")
+    roll = env(True).rollout(3, index, break_when_any_done=False)
+    assert (
+        roll["agents", "action"].shape == (2, 3, 4)
+        and roll["agents", "action"].dtype == torch.int64
+    )
+    if exploration == "greedy":  # the same greedy episode as the one-hot policy on a one-hot env
+        ref = env(False).rollout(3, onehot, break_when_any_done=False)
+        assert (ref["agents", "action"].argmax(-1) == roll["agents", "action"]).all()
+        assert (ref["next", "agents", "position"] == roll["next", "agents", "position"]).all()
+    with pytest.raises(
+        ValueError, match="one-hot actions\\? this env has categorical_actions=True"
+    ):
+        env(True).rollout(2, onehot)
+    with pytest.raises(ValueError, match="action_space must be 'one-hot'"):
+        make_mfq_policy(net, action_space="index")

@@ -4,7 +4,9 @@ A policy is a :class:`~tensordict.nn.TensorDictSequential`::
 
     value network -> Scalarize (omega^T Q) -> GreedyAction -> [BoltzmannExploration | EpsilonGreedy]
 
-that reads ``MAiFEnv`` keys and writes ``("agents", "action")`` one-hot ``[B, M, A]``, so it plugs
+that reads ``MAiFEnv`` keys and writes ``("agents", "action")`` one-hot ``[B, M, A]`` int64 (or,
+with ``action_space="categorical"``, the index ``[B, M]`` int64 that
+``MAiFEnv(categorical_actions=True)`` takes, as torchrl's ``QValueModule``), so it plugs
 straight into a torchrl ``Collector``. Exploration modules act only when the exploration type is
 ``RANDOM`` (the collector's default) or unset, and leave the greedy action under
 ``set_exploration_type(ExplorationType.DETERMINISTIC)``. Their ``step(n)`` advances an
@@ -31,6 +33,8 @@ from maif.modules.keys import (
 )
 from maif.objectives.schedules import ScheduledParameter, make_schedule
 
+ActionSpace = Literal["one-hot", "categorical"]
+
 __all__ = [
     "scalarize",
     "Scalarize",
@@ -39,6 +43,21 @@ __all__ = [
     "EpsilonGreedy",
     "make_mfq_policy",
 ]
+
+
+def _check_action_space(action_space: str) -> None:
+    if action_space not in ("one-hot", "categorical"):
+        raise ValueError(
+            f"action_space must be 'one-hot' (MAiFEnv's default) or 'categorical' (for "
+            f"MAiFEnv(categorical_actions=True)), got {action_space!r}"
+        )
+
+
+def _encode(idx: torch.Tensor, num_actions: int, action_space: str) -> torch.Tensor:
+    """Index actions ``[...]`` int64 -> the written action (one-hot ``[..., A]`` or the index)."""
+    if action_space == "categorical":
+        return idx
+    return torch.nn.functional.one_hot(idx, num_actions)
 
 
 def _explores() -> bool:
@@ -114,8 +133,10 @@ class GreedyAction(TensorDictModuleBase):
 
     Keyword Args:
         value_key: scalar action values ``[..., A]``.
-        action_key: where the one-hot action is written.
+        action_key: where the action is written.
         chosen_value_key: where ``omega^T Q`` of the chosen action ``[..., 1]`` is written.
+        action_space: ``"one-hot"`` (int64 ``[..., A]``) or ``"categorical"`` (int64 index
+            ``[...]``, for ``MAiFEnv(categorical_actions=True)``).
 
     Example:
         >>> from tensordict import TensorDict
@@ -131,16 +152,18 @@ class GreedyAction(TensorDictModuleBase):
         value_key: NestedKey = SCALAR_VALUE_KEY,
         action_key: NestedKey = ACTION_KEY,
         chosen_value_key: NestedKey = CHOSEN_VALUE_KEY,
+        action_space: ActionSpace = "one-hot",
     ) -> None:
         super().__init__()
+        _check_action_space(action_space)
+        self.action_space = action_space
         self.in_keys = [value_key]
         self.out_keys = [action_key, chosen_value_key]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         v = tensordict.get(self.in_keys[0])
         idx = v.argmax(-1)
-        action = torch.nn.functional.one_hot(idx, v.shape[-1])
-        tensordict.set(self.out_keys[0], action)
+        tensordict.set(self.out_keys[0], _encode(idx, v.shape[-1], self.action_space))
         tensordict.set(self.out_keys[1], v.gather(-1, idx.unsqueeze(-1)))
         return tensordict
 
@@ -176,7 +199,8 @@ class BoltzmannExploration(_Annealed):
     Keyword Args:
         schedule: interpolation of ``beta`` (exponential by default: temperatures are scales).
         value_key: scalar action values ``[..., A]``.
-        action_key: the one-hot action to overwrite.
+        action_key: the action to overwrite.
+        action_space: ``"one-hot"`` or ``"categorical"`` (as :class:`GreedyAction`).
 
     Example:
         >>> from tensordict import TensorDict
@@ -200,10 +224,13 @@ class BoltzmannExploration(_Annealed):
         schedule: Literal["linear", "exponential", "cosine"] = "exponential",
         value_key: NestedKey = SCALAR_VALUE_KEY,
         action_key: NestedKey = ACTION_KEY,
+        action_space: ActionSpace = "one-hot",
     ) -> None:
         super().__init__()
         if beta_init < 0 or (beta_end is not None and beta_end < 0):
             raise ValueError("beta must be >= 0")
+        _check_action_space(action_space)
+        self.action_space = action_space
         self.in_keys = [value_key]
         self.out_keys = [action_key]
         self._init_schedule(beta_init, beta_end, annealing_num_steps, schedule)
@@ -214,7 +241,7 @@ class BoltzmannExploration(_Annealed):
         v = tensordict.get(self.in_keys[0])
         logits = self.beta * v.detach().to(torch.float32)
         idx = torch.distributions.Categorical(logits=logits).sample()
-        tensordict.set(self.out_keys[0], torch.nn.functional.one_hot(idx, v.shape[-1]))
+        tensordict.set(self.out_keys[0], _encode(idx, v.shape[-1], self.action_space))
         return tensordict
 
 
@@ -237,8 +264,10 @@ class EpsilonGreedy(_Annealed):
     Keyword Args:
         schedule: interpolation of ``epsilon``.
         guide: probability that a random action follows the shortest-path channels.
-        action_key: the one-hot action ``[..., A]`` to overwrite.
+        action_key: the action to overwrite (one-hot ``[..., A]``, or an index ``[...]``).
         observation_key: the ``[..., 6, L, L]`` observation read when ``guide > 0``.
+        action_space: ``"one-hot"`` or ``"categorical"`` (as :class:`GreedyAction`).
+        num_actions: ``A`` of index actions (one-hot actions carry it in their last dim).
 
     Example:
         >>> from tensordict import TensorDict
@@ -265,11 +294,16 @@ class EpsilonGreedy(_Annealed):
         guide: float = 0.0,
         action_key: NestedKey = ACTION_KEY,
         observation_key: NestedKey = OBSERVATION_KEY,
+        action_space: ActionSpace = "one-hot",
+        num_actions: int = 5,
     ) -> None:
         super().__init__()
         for name, e in (("epsilon", eps_init), ("epsilon", eps_end), ("guide", guide)):
             if e is not None and not 0.0 <= e <= 1.0:
                 raise ValueError(f"{name} must lie in [0, 1], got {e}")
+        _check_action_space(action_space)
+        self.action_space = action_space
+        self.num_actions = int(num_actions)
         self.guide = float(guide)
         self.in_keys = [action_key] + ([observation_key] if self.guide > 0 else [])
         self.out_keys = [action_key]
@@ -291,6 +325,12 @@ class EpsilonGreedy(_Annealed):
         if not _explores():
             return tensordict
         action = tensordict.get(self.in_keys[0])
+        if self.action_space == "categorical":
+            shape = action.shape
+            idx = self._random_action(tensordict, shape, self.num_actions, action.device)
+            flip = torch.rand(shape, device=action.device) < self.epsilon
+            tensordict.set(self.out_keys[0], torch.where(flip, idx.to(action.dtype), action))
+            return tensordict
         A = action.shape[-1]
         idx = self._random_action(tensordict, action.shape[:-1], A, action.device)
         rand = torch.nn.functional.one_hot(idx, A).to(action.dtype)
@@ -312,6 +352,7 @@ def make_mfq_policy(
     action_value_key: NestedKey = ACTION_VALUE_KEY,
     preference_key: NestedKey = PREFERENCE_KEY,
     action_key: NestedKey = ACTION_KEY,
+    action_space: ActionSpace = "one-hot",
 ) -> TensorDictSequential:
     """``value network -> Scalarize -> GreedyAction [-> exploration]`` as one policy.
 
@@ -325,6 +366,8 @@ def make_mfq_policy(
         guide: share of epsilon-greedy's random actions that follow the shortest-path channels.
         annealing_num_steps: steps of either schedule; the last module's ``step(n)`` advances it.
         action_value_key, preference_key, action_key: keys.
+        action_space: ``"one-hot"`` (``MAiFEnv``'s default) or ``"categorical"`` (index actions
+            for ``MAiFEnv(categorical_actions=True)``).
 
     Example:
         >>> from maif.modules import make_mfq_value_network
@@ -335,16 +378,27 @@ def make_mfq_policy(
     modules: list[TensorDictModuleBase] = [
         value_network,
         Scalarize(action_value_key=action_value_key, preference_key=preference_key),
-        GreedyAction(action_key=action_key),
+        GreedyAction(action_key=action_key, action_space=action_space),
     ]
     if exploration == "boltzmann":
         modules.append(
-            BoltzmannExploration(beta_init, beta_end, annealing_num_steps, action_key=action_key)
+            BoltzmannExploration(
+                beta_init,
+                beta_end,
+                annealing_num_steps,
+                action_key=action_key,
+                action_space=action_space,
+            )
         )
     elif exploration == "epsilon":
         modules.append(
             EpsilonGreedy(
-                eps_init, eps_end, annealing_num_steps, guide=guide, action_key=action_key
+                eps_init,
+                eps_end,
+                annealing_num_steps,
+                guide=guide,
+                action_key=action_key,
+                action_space=action_space,
             )
         )
     elif exploration != "greedy":
