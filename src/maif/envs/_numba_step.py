@@ -10,6 +10,10 @@ envs whose goals cannot change during the step).
 
 Move resolution keeps the round-synchronous rule of DESIGN §1: every round decides all losers
 from the claims at its start, then reverts them together.
+
+The kernels take validated action indices; ``first_bad_onehot`` / ``first_bad_index`` are the
+numba side of the env's one action rule (the torch backend checks the same rule with tensor
+ops, and both raise the same error).
 """
 
 from __future__ import annotations
