@@ -97,6 +97,7 @@ def test_bad_index_actions_raise(backend, value):
 entries = st.sampled_from([0.0, 1.0, 2.0, -1.0, 0.5, 256.0, math.nan, math.inf])
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(
     st.integers(1, 3),
