@@ -182,13 +182,15 @@ class GreedySolver:
         env = make_env(self.args, N, instances=instances)
         td = env.reset()
         paths = [td["agents", "position"]]  # positions at t = 0..T, [N, M, 2] each
-        makespan = torch.full((N,), -1)
+        makespan, ended = torch.full((N,), -1), torch.zeros(N, 1, dtype=torch.bool)
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             for t in range(1, self.args.max_steps + 1):
-                td = env.step(self.qnet(td))
+                td = self.qnet(td).set("_step", ~ended)  # finished episodes sit out
+                td = env.step(td)
                 paths.append(td["next", "agents", "position"].clone())
                 makespan[(makespan < 0) & td["next", "terminated"][:, 0]] = t
-                if bool(td["next", "done"].all()):
+                ended |= td["next", "done"]
+                if bool(ended.all()):
                     break
                 td = step_mdp(td)
         paths, wall = torch.stack(paths, 2), (time.perf_counter() - t0) / N  # [N, M, T+1, 2]

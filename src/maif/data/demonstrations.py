@@ -447,6 +447,7 @@ def replay_plans(
     for t in range(T):
         active = t < lengths  # [B]
         td.set(("agents", "action"), onehot[:, :, t])
+        td.set("_step", active[:, None])  # finished plans sit out (their rows are cut below)
         td = env.step(td)
         nxt = td.get("next")
         pos = nxt.get(("agents", "position"))
