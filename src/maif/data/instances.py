@@ -3,8 +3,9 @@
 An instance set is a ``TensorDict`` with batch ``[N]``: ``grid [N, H, W] bool``,
 ``starts [N, M, 2] int64``, ``goals [N, M, 2] int64`` and, for dynamic formations,
 ``goals_switch [N, M, 2] int64`` with ``switch_step [N] int64``. It is saved with
-``td.memmap(dir)`` and loaded with ``TensorDict.load_memmap(dir)``, so other tools can read it
-without maif.
+``td.memmap(dir)``, so other tools can read it with ``TensorDict.load_memmap(dir)`` without
+maif; :func:`load_instances` reads it read-only, every file's size checked against
+``meta.json`` first (:func:`maif.data.memmap.read_memmap`).
 
 Example:
     >>> import tempfile
@@ -23,6 +24,8 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDict
+
+from maif.data.memmap import read_memmap
 
 __all__ = ["make_instance_set", "validate_instances", "save_instances", "load_instances"]
 
@@ -159,18 +162,20 @@ def save_instances(td: TensorDict, path: str | Path) -> Path:
 def load_instances(path: str | Path, validate: bool = True) -> TensorDict:
     """Load an instance set written by :func:`save_instances` (or any ``td.memmap``).
 
+    The files are opened read-only and never modified.
+
     Raises:
-        ValueError: the directory is missing, not a TensorDict memmap, or its contents fail
-            :func:`validate_instances`.
+        ValueError: the directory is missing, not a TensorDict memmap, a file whose byte size
+            differs from ``meta.json`` (truncated, or a shape larger than the data), or
+            contents that fail :func:`validate_instances`.
     """
     path = Path(path)
     if not path.is_dir():
         raise ValueError(f"instance set directory {str(path)!r} does not exist")
     try:
-        td = TensorDict.load_memmap(path)
-    except Exception as err:  # noqa: BLE001 - any failure means a corrupt directory
-        raise ValueError(f"{str(path)!r} is not a readable TensorDict memmap: {err}") from err
-    td = td.to_tensordict()
+        td = read_memmap(path)
+    except ValueError as err:
+        raise ValueError(f"instance set {str(path)!r} is unreadable: {err}") from None
     if validate:
         try:
             validate_instances(td)

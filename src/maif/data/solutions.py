@@ -184,8 +184,9 @@ def load_solutions(path: str | Path) -> tuple[TensorDict, list[dict], dict]:
     """Load ``(solution set, metric rows, summary)`` written by :func:`save_solutions`.
 
     Raises:
-        ValueError: a missing directory or file, an unreadable memmap, a bad structure, or a
-            ``metrics.csv`` whose columns or row count do not match.
+        ValueError: a missing directory or file, an unreadable memmap (a file whose byte size
+            differs from ``meta.json``), a bad structure, or a ``metrics.csv`` whose columns
+            or row count do not match. The files are opened read-only and never modified.
     """
     path = Path(path)
     if not path.is_dir():
@@ -193,10 +194,12 @@ def load_solutions(path: str | Path) -> tuple[TensorDict, list[dict], dict]:
     for name in ("meta.json", "metrics.csv", "summary.json"):
         if not (path / name).exists():
             raise ValueError(f"solution set {str(path)!r} has no {name}")
+    from maif.data.memmap import read_memmap
+
     try:
-        td = TensorDict.load_memmap(path).to_tensordict()
-    except Exception as err:  # noqa: BLE001 - any failure means a corrupt directory
-        raise ValueError(f"{str(path)!r} holds no readable solution memmap: {err}") from err
+        td = read_memmap(path)  # read-only, every file's size checked against meta.json
+    except ValueError as err:
+        raise ValueError(f"solution set {str(path)!r} is unreadable: {err}") from None
     try:
         validate_solution_set(td)
     except ValueError as err:

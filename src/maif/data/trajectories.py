@@ -26,6 +26,8 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict, TensorDictBase
 
+from maif.data.memmap import read_memmap
+
 __all__ = ["TransitionWriter", "load_transitions", "prefill_buffer"]
 
 
@@ -61,8 +63,9 @@ def load_transitions(path: str | Path) -> TensorDict:
     """All shards of a dataset concatenated into one TensorDict ``[N]``.
 
     Raises:
-        ValueError: a missing or empty directory, an unreadable shard, or shards with
-            different keys or shapes (e.g. from different agent counts).
+        ValueError: a missing or empty directory, an unreadable shard (a file whose byte size
+            differs from its ``meta.json``), or shards with different keys or shapes (e.g. from
+            different agent counts). The shards are opened read-only and never modified.
     """
     path = Path(path)
     if not path.is_dir():
@@ -73,9 +76,9 @@ def load_transitions(path: str | Path) -> TensorDict:
     parts = []
     for shard in shards:
         try:
-            parts.append(TensorDict.load_memmap(shard).to_tensordict())
-        except Exception as err:  # noqa: BLE001
-            raise ValueError(f"dataset shard {str(shard)!r} is unreadable: {err}") from err
+            parts.append(read_memmap(shard))  # read-only, sizes checked against meta.json
+        except ValueError as err:
+            raise ValueError(f"dataset shard {str(shard)!r} is unreadable: {err}") from None
     try:
         return torch.cat(parts)
     except Exception as err:  # noqa: BLE001

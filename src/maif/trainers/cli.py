@@ -3,25 +3,43 @@
 Overrides are hydra's ``key=value`` over the presets in ``configs/``; ``logger=wandb`` is short
 for ``logger.backend=wandb``. With ``resume=PATH`` (a checkpoint or a run directory) the run
 continues with the checkpoint's own config; overrides given beside it (``collector.total_frames``,
-``max_iterations``, ...) apply on top.
+``max_iterations``, ...) apply on top; a corrupt ``last.pt`` falls back to ``previous.pt``.
+
+A fresh run refuses an ``out_dir`` that already holds a run (``checkpoints/`` or ``logs/``):
+continue it with ``resume=DIR``, or pass ``overwrite=true`` to delete that run's outputs
+(``checkpoints/``, ``logs/``, ``eval/``, ``buffer_storage/``, ``wandb/``; nothing else) first.
+
+SIGINT (Ctrl-C) or SIGTERM ends the run after the current iteration: the checkpoint is written
+and the process exits with 130 / 143 and one line saying how to resume. A second signal
+abandons the run at once without writing a checkpoint.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+import shutil
+import signal
+import sys
 from pathlib import Path
 
 from omegaconf import OmegaConf
 
 from maif.trainers.config import TrainConfig, register_configs
 
-__all__ = ["CONFIG_DIR", "load_config", "train_main"]
+__all__ = ["CONFIG_DIR", "RUN_OUTPUTS", "load_config", "train_main"]
 
 log = logging.getLogger(__name__)
 
 #: ``configs/`` of the source tree (``MAIF_CONFIG_DIR`` overrides it).
 CONFIG_DIR = Path(__file__).resolve().parents[3] / "configs"
+
+
+#: What ``maif train`` writes under ``out_dir``; ``overwrite=true`` deletes exactly these.
+RUN_OUTPUTS = ("checkpoints", "logs", "eval", "buffer_storage", "wandb")
+#: Their presence marks a directory that holds a run.
+_RUN_MARKERS = ("checkpoints", "logs")
 
 
 def _config_dir() -> Path:
@@ -72,11 +90,11 @@ def load_config(overrides: list[str] | None = None) -> TrainConfig:
 def _resume_config(overrides: list[str]) -> TrainConfig:
     from omegaconf.errors import OmegaConfBaseException
 
-    from maif.trainers.checkpoint import read_checkpoint, resolve_checkpoint
+    from maif.trainers.checkpoint import read_resumable
 
     items = dict(o.split("=", 1) for o in _normalise(overrides))
-    path = resolve_checkpoint(items.pop("resume"))
-    saved = read_checkpoint(path)["config"]
+    path, state = read_resumable(items.pop("resume"))
+    saved = state["config"]
     if "experiment" in items and items.pop("experiment") != saved["experiment"]:
         raise ValueError(
             f"checkpoint {str(path)!r} was trained with experiment={saved['experiment']}; "
@@ -98,19 +116,126 @@ def _resume_config(overrides: list[str]) -> TrainConfig:
     return cfg
 
 
+def _pop_overwrite(argv: list[str]) -> tuple[list[str], bool]:
+    rest, overwrite = [], False
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        if key.strip() != "overwrite":
+            rest.append(arg)
+            continue
+        if value.strip().lower() not in ("true", "false"):
+            raise ValueError(f"overwrite must be true or false, got {value!r}")
+        overwrite = value.strip().lower() == "true"
+    return rest, overwrite
+
+
+def _prepare_out_dir(out_dir: Path, overwrite: bool) -> None:
+    """Refuse (or, with ``overwrite``, clear) an ``out_dir`` that already holds a run."""
+    found = [name for name in _RUN_MARKERS if (out_dir / name).exists()]
+    if not found:
+        return
+    if not overwrite:
+        raise ValueError(
+            f"out_dir {str(out_dir)!r} already holds a run ({', '.join(f + '/' for f in found)}): "
+            f"continue it with `maif train resume={out_dir}`, choose another out_dir, or pass "
+            "overwrite=true to delete that run's checkpoints and logs and start afresh"
+        )
+    for name in RUN_OUTPUTS:
+        target = out_dir / name
+        if target.is_dir() and not target.is_symlink():
+            shutil.rmtree(target)
+        elif target.exists() or target.is_symlink():
+            target.unlink()
+    log.info("overwrite=true: deleted the previous run's outputs in %s", out_dir)
+
+
+class _Abandon(BaseException):
+    """A second signal: leave at once, without a checkpoint."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _stop_on_signals(trainer):
+    """SIGINT / SIGTERM ask ``trainer`` to stop after its iteration; a second one abandons."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received: list[int] = []
+
+    def handler(signum, frame):
+        received.append(signum)
+        if len(received) > 1:
+            raise _Abandon(signum)
+        trainer.request_stop(signal.Signals(signum).name)
+        log.warning(
+            "%s: stopping after the current iteration to write a checkpoint (send it again to "
+            "abandon the run without one)",
+            signal.Signals(signum).name,
+        )
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _run(trainer) -> int:
+    from maif.trainers.checkpoint import CheckpointWriteError
+
+    try:
+        with _stop_on_signals(trainer):
+            trainer.train()
+    except _Abandon as stop:
+        name = signal.Signals(stop.signum).name
+        last = trainer.checkpoint_path
+        where = f"the last checkpoint is {last}" if last.is_file() else "no checkpoint exists"
+        sys.stderr.write(
+            f"maif train: {name} twice: abandoned at iteration {trainer.iteration} without "
+            f"writing a checkpoint; {where}\n"
+        )
+        return 128 + stop.signum
+    except CheckpointWriteError as err:
+        sys.stderr.write(f"maif train: error: {err.strerror}\n")
+        return 1
+    if trainer.stop_requested is not None:
+        signum = int(getattr(signal, trainer.stop_requested, signal.SIGINT))
+        sys.stderr.write(
+            f"maif train: {trainer.stop_requested}: stopped at iteration {trainer.iteration} "
+            f"({trainer.frames} frames); checkpoint written to {trainer.checkpoint_path}; "
+            f"continue with: maif train resume={trainer.out_dir}\n"
+        )
+        return 128 + signum
+    return 0
+
+
 def train_main(argv: list[str]) -> int:
-    """Entry point of ``maif train``."""
+    """Entry point of ``maif train``; returns 0, 1 (a checkpoint write failed), or
+    130 / 143 after SIGINT / SIGTERM (the checkpoint written)."""
     if any(a in ("-h", "--help") for a in argv):
         print(__doc__)  # noqa: T201 - command-line help
         return 0
     from maif.trainers.trainer import MFCEQTrainer
 
+    argv, overwrite = _pop_overwrite(argv)
     resuming = any(a.startswith("resume=") and a != "resume=null" for a in argv)
+    if resuming and overwrite:
+        raise ValueError("overwrite=true starts a fresh run; it cannot be combined with resume=")
     cfg = _resume_config(argv) if resuming else load_config(argv)
+    if not cfg.resume:
+        _prepare_out_dir(Path(cfg.out_dir), overwrite)
     trainer = MFCEQTrainer(cfg)
     if cfg.resume:
         trainer.load(cfg.resume)
-    trainer.train()
+    code = _run(trainer)
+    if code:
+        return code
     log.info(
         "done: %d frames, %d updates, level %d, checkpoint %s",
         trainer.frames,

@@ -147,21 +147,49 @@ def load_policy_network(checkpoint: str | Path, device: str = "cpu"):
     """The value network of a ``maif train`` checkpoint, and its field of view.
 
     Raises:
-        ValueError: the file is missing, unreadable, or not a maif checkpoint.
+        ValueError: the file is missing, unreadable, unsafe, not a maif checkpoint, lacks the
+            network's config (``config.model``, ``config.env.fov``), or holds weights of
+            another architecture than that config (one paragraph naming the first mismatches).
     """
+    from dataclasses import fields
+
     from maif.trainers.builders import make_value_network
-    from maif.trainers.checkpoint import read_checkpoint
+    from maif.trainers.checkpoint import check_state_dict, read_checkpoint
     from maif.trainers.config import ModelConfig
 
     state = read_checkpoint(checkpoint)
-    model = ModelConfig(**state["config"]["model"])
-    fov = int(state["config"]["env"]["fov"])
-    net = make_value_network(model, fov)
-    try:
-        net.load_state_dict(state["policy_network"])
-    except RuntimeError as err:
-        raise ValueError(f"checkpoint {str(checkpoint)!r} does not match its model: {err}") from err
-    return net.to(device).eval(), fov
+    accepted = (
+        "Accepted: a checkpoint written by maif train, which holds config.model, "
+        "config.env.fov and the matching policy_network weights."
+    )
+    config = state["config"] if isinstance(state["config"], dict) else {}
+    model_cfg = config.get("model")
+    fov = (config.get("env") or {}).get("fov") if isinstance(config.get("env"), dict) else None
+    lacking = [k for k, v in (("config.model", model_cfg), ("config.env.fov", fov)) if v is None]
+    if "policy_network" not in state:
+        lacking.append("policy_network")
+    if lacking:
+        raise ValueError(
+            f"checkpoint {str(checkpoint)!r} lacks {', '.join(lacking)}, so the network cannot "
+            f"be rebuilt. {accepted}"
+        )
+    known = {f.name for f in fields(ModelConfig)}
+    unknown = sorted(set(model_cfg) - known) if isinstance(model_cfg, dict) else None
+    if unknown is None or unknown:
+        raise ValueError(
+            f"checkpoint {str(checkpoint)!r}: config.model holds "
+            f"{unknown if unknown else type(model_cfg).__name__}, not fields of ModelConfig "
+            f"({sorted(known)}). {accepted}"
+        )
+    net = make_value_network(ModelConfig(**model_cfg), int(fov))
+    check_state_dict(
+        net.state_dict(),
+        state["policy_network"],
+        f"checkpoint {str(checkpoint)!r}: policy_network",
+        f"Its config.model builds the expected shapes; {accepted[0].lower()}{accepted[1:]}",
+    )
+    net.load_state_dict(state["policy_network"])
+    return net.to(device).eval(), int(fov)
 
 
 class MFCEQSolver:

@@ -31,6 +31,7 @@ from maif.envs import InstanceGenerator
 from maif.metrics import path_metrics
 from maif.trainers import builders
 from maif.trainers.checkpoint import (
+    check_state_dict,
     read_checkpoint,
     rng_state,
     set_rng_state,
@@ -118,6 +119,9 @@ class MFCEQTrainer:
             TransitionWriter(cfg.buffer.write_dataset) if cfg.buffer.write_dataset else None
         )
         self.iteration = self.frames = self.updates = 0
+        #: set by :meth:`request_stop` (e.g. from a signal handler): the loop ends after the
+        #: current iteration and writes its checkpoint.
+        self.stop_requested: str | None = None
         self._collectors_built = 0
         self._buffer_agents: int | None = None
         if cfg.buffer.prefill_from:
@@ -254,7 +258,13 @@ class MFCEQTrainer:
         return promoted
 
     # ------------------------------------------------------------------ main loop
+    def request_stop(self, reason: str = "stop requested") -> None:
+        """End :meth:`train` after the current iteration (it then writes its checkpoint)."""
+        self.stop_requested = reason
+
     def _done(self) -> bool:
+        if self.stop_requested is not None:
+            return True
         it = self.cfg.max_iterations
         return self.frames >= self.cfg.collector.total_frames or (
             it is not None and self.iteration >= it
@@ -390,12 +400,23 @@ class MFCEQTrainer:
         return path
 
     def load_state_dict(self, state: dict, source: str = "checkpoint") -> None:
+        accepted = (
+            "Accepted: a checkpoint of the same model config (resume= uses the checkpoint's own "
+            "config; drop model.* overrides)."
+        )
+        for key, module in (("policy_network", self.value_network), ("loss", self.loss)):
+            if key not in state:
+                raise ValueError(f"{source} lacks {key!r}. {accepted}")
+            check_state_dict(module.state_dict(), state[key], f"{source}: {key}", accepted)
         try:
             self.loss.load_state_dict(state["loss"])
             self.value_network.load_state_dict(state["policy_network"])
             self.optimizer.load_state_dict(state["optimizer"])
         except (RuntimeError, KeyError, ValueError) as err:
-            raise ValueError(f"{source} does not match this model or optimizer: {err}") from err
+            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            raise ValueError(
+                f"{source} does not match this model or optimizer: {first}. {accepted}"
+            ) from None
         ex = state["exploration"]
         last = self.policy.module[-1] if hasattr(self.policy, "module") else None
         if ex["module"] is not None and last is not None:

@@ -1,0 +1,1 @@
+"""Reliability guarantees (issue 10): safe checkpoints, checked data, well-behaved runs."""
