@@ -178,7 +178,9 @@ def _stop_on_signals(trainer):
             signal.Signals(signum).name,
         )
 
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    # a signal the parent set to be ignored (SIGINT of a background job) stays ignored
+    sigs = [s for s in (signal.SIGINT, signal.SIGTERM) if signal.getsignal(s) != signal.SIG_IGN]
+    old = {s: signal.signal(s, handler) for s in sigs}
     try:
         yield
     finally:
