@@ -117,3 +117,16 @@ def test_inputs_are_opened_read_only_and_never_mapped_writable(tmp_path, kind, m
     assert memmaps, "no memmap file was read"
     for path, mode in memmaps:
         assert not set(mode) & set("wa+") and "shared" not in mode, f"{path} opened {mode!r}"
+
+
+def test_render_refuses_a_truncated_solution_set_and_leaves_it_alone(tmp_path):
+    from maif.envs.render import render_main
+
+    sol, victim, _, _ = _solutions(tmp_path)
+    inst = save_instances(InstanceGenerator(12, 2, 2, seed=0).sample(4), tmp_path / "set")
+    with open(victim, "r+b") as fh:
+        fh.truncate(victim.stat().st_size // 2)
+    before = _snapshot(sol)
+    with pytest.raises(ValueError, match="paths.memmap"):
+        render_main([f"instances={inst}", f"solutions={sol}", f"out={tmp_path / 'r.gif'}"])
+    assert _snapshot(sol) == before

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from PIL import Image, ImageDraw, ImageFont
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 
 from maif.metrics import formation_deviation, goals_at
 
@@ -379,7 +379,9 @@ def render_main(argv: list[str]) -> int:
         sol_dir = Path(args["solutions"])
         if not sol_dir.is_dir():
             raise ValueError(f"solution set directory {str(sol_dir)!r} does not exist")
-        solutions = TensorDict.load_memmap(sol_dir)
+        from maif.data.memmap import read_memmap  # size-checked and read-only (issue 10)
+
+        solutions = read_memmap(sol_dir)
         if solutions.get("paths", None) is None:
             raise ValueError(f"solution set {str(sol_dir)!r} has no 'paths' entry")
         if index >= solutions.shape[0]:
