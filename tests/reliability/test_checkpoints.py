@@ -28,8 +28,7 @@ from maif.trainers.checkpoint import (
 from maif.trainers.cli import _resume_config, train_main
 from maif.trainers.config import ModelConfig
 from maif.trainers.solver import PACKAGED_CHECKPOINT, MFCEQSolver, load_policy_network
-
-from .conftest import TINY, sha256
+from tests.reliability.helpers import TINY, sha256
 
 
 class _CreatesAFile:
@@ -87,6 +86,7 @@ def test_crafted_pickles_are_refused_by_evaluate_mfceq_and_run_nothing(tmp_path)
         assert not out.exists()
 
 
+@pytest.mark.slow
 def test_the_shipped_model_loads_with_weights_only_and_plays(tmp_path):
     assert torch.serialization.get_unsafe_globals_in_checkpoint(PACKAGED_CHECKPOINT) == []
     state = torch.load(PACKAGED_CHECKPOINT, map_location="cpu", weights_only=True)
@@ -127,6 +127,7 @@ def test_format1_numpy_rng_reads_but_other_numpy_objects_are_refused(tmp_path):
     assert not marker.exists()
 
 
+@pytest.mark.slow
 def test_last_and_previous_are_kept_and_a_corrupt_last_falls_back(tiny_run, caplog):
     ckpts = tiny_run / "checkpoints"
     first = read_checkpoint(ckpts / "last.pt")["counters"]
@@ -176,6 +177,7 @@ def test_a_full_disk_gives_one_line_and_leaves_no_tmp(tmp_path, monkeypatch):
     assert sha256(path) == before
 
 
+@pytest.mark.slow
 def test_a_full_disk_during_training_exits_with_one_line(tmp_path, monkeypatch, capsys):
     import maif.trainers.checkpoint as ckpt
 
@@ -223,6 +225,7 @@ def test_a_model_mismatch_is_one_short_paragraph(tmp_path):
     assert "more)" in msg  # the first few are named, the rest counted
 
 
+@pytest.mark.slow
 def test_resuming_with_another_model_is_one_short_paragraph(tiny_run):
     with pytest.raises(ValueError) as err:
         train_main([f"resume={tiny_run}", "model.hidden=64", "progress=false"])

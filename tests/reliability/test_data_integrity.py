@@ -14,8 +14,7 @@ from maif.data.solutions import load_solutions, make_solution_set, save_solution
 from maif.data.trajectories import TransitionWriter, load_transitions
 from maif.envs import InstanceGenerator
 from maif.evaluation.cli import evaluate_main
-
-from .conftest import sha256
+from tests.reliability.helpers import sha256
 
 
 def _instances(tmp_path):

@@ -5,8 +5,7 @@ from __future__ import annotations
 import pytest
 
 from maif.trainers.cli import train_main
-
-from .conftest import TINY, sha256
+from tests.reliability.helpers import TINY, sha256
 
 
 def _steps(run):
@@ -14,6 +13,7 @@ def _steps(run):
     return [int(line.split(",")[0]) for line in csv.read_text().splitlines()]
 
 
+@pytest.mark.slow
 def test_a_fresh_run_refuses_an_out_dir_that_holds_a_run(tiny_run):
     last = tiny_run / "checkpoints" / "last.pt"
     before = (sha256(last), _steps(tiny_run))
@@ -23,6 +23,7 @@ def test_a_fresh_run_refuses_an_out_dir_that_holds_a_run(tiny_run):
     assert (sha256(last), _steps(tiny_run)) == before  # nothing restarted, nothing appended
 
 
+@pytest.mark.slow
 def test_overwrite_true_starts_afresh_without_duplicate_steps(tiny_run):
     (tiny_run / "notes.txt").write_text("mine")
     assert train_main([*TINY, f"out_dir={tiny_run}", "overwrite=true"]) == 0
@@ -32,6 +33,7 @@ def test_overwrite_true_starts_afresh_without_duplicate_steps(tiny_run):
     assert (tiny_run / "notes.txt").read_text() == "mine"  # only the run's own outputs go
 
 
+@pytest.mark.slow
 def test_bad_overwrite_values_and_overwrite_with_resume(tiny_run):
     with pytest.raises(ValueError, match="overwrite must be true or false"):
         train_main([*TINY, f"out_dir={tiny_run}", "overwrite=yes please"])
