@@ -232,3 +232,11 @@ def test_resuming_with_another_model_is_one_short_paragraph(tiny_run):
     msg = str(err.value)
     assert "\n" not in msg and len(msg) < 800, msg
     assert "last.pt" in msg and "of another shape" in msg and "model config" in msg
+
+
+def test_other_checkpoint_names_keep_their_own_previous(tmp_path):
+    path = tmp_path / "best.pt"
+    for it in (1, 2):
+        write_checkpoint({"config": {}, "counters": {"iteration": it}}, path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["best.previous.pt", "best.pt"]
+    assert read_checkpoint(tmp_path / "best.previous.pt")["counters"] == {"iteration": 1}

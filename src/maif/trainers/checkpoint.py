@@ -107,7 +107,8 @@ def _write_durably(data: bytes, tmp: Path) -> None:
 def write_checkpoint(state: dict, path: str | Path) -> Path:
     """Write ``state`` (plus the format version) to ``path`` durably and atomically.
 
-    The previous file at ``path`` is kept as ``previous.pt`` in the same directory.
+    The file it replaces is kept beside it: ``previous.pt`` for a ``last.pt`` (the trainer's
+    checkpoints), ``<stem>.previous<suffix>`` for any other name.
 
     Raises:
         CheckpointWriteError: the directory or the file could not be written (one line naming
@@ -121,7 +122,7 @@ def write_checkpoint(state: dict, path: str | Path) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)
         _write_durably(buf.getbuffer(), tmp)
         if path.is_file():
-            os.replace(path, path.with_name("previous.pt"))
+            os.replace(path, _previous(path))
         os.replace(tmp, path)
         _fsync_dir(path.parent)
     except OSError as err:
@@ -133,6 +134,11 @@ def write_checkpoint(state: dict, path: str | Path) -> Path:
             err.errno, f"could not write checkpoint {str(path)!r}: {reason}"
         ) from None
     return path
+
+
+def _previous(path: Path) -> Path:
+    name = "previous.pt" if path.name == "last.pt" else f"{path.stem}.previous{path.suffix}"
+    return path.with_name(name)
 
 
 def resolve_checkpoint(path: str | Path) -> Path:
@@ -234,7 +240,7 @@ def read_resumable(path: str | Path) -> tuple[Path, dict]:
     try:
         return path, read_checkpoint(path)
     except CorruptCheckpointError as err:
-        previous = path.with_name("previous.pt")
+        previous = _previous(path)
         if path.name != "last.pt" or not previous.is_file():
             raise
         log.warning("%s; resuming from the previous checkpoint %s", err, previous)
