@@ -166,7 +166,7 @@ def test_a_diverging_plan_raises_naming_instance_agent_and_step(tmp_path, agent_
     out = tmp_path / "demos"
     with pytest.raises(ValueError, match=match):
         make_demonstrations(inst, out, solutions=[("bad", bad)])
-    assert not out.exists() and not (tmp_path / "demos.tmp").exists()  # no half dataset
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # no half dataset, no staging dir
 
 
 def test_dynamic_plans_replay_across_the_formation_switch(tmp_path):
@@ -199,8 +199,16 @@ def test_bad_sources_and_outputs_raise(tmp_path):
         make_demonstrations(torch.cat([two, two]), tmp_path / "b", solutions=[keep])
     (tmp_path / "c").mkdir()
     (tmp_path / "c" / "x").write_text("")
-    with pytest.raises(ValueError, match="not an empty directory"):
+    with pytest.raises(ValueError, match="is not empty; pass overwrite=true"):
         make_demonstrations(inst, tmp_path / "c", solutions=[keep])
+    info = make_demonstrations(inst, tmp_path / "c", solutions=[keep], overwrite=True)
+    assert info["counts"]["transitions"] > 0 and not (tmp_path / "c" / "x").exists()
+    # never into an input: the instance set, or a solution set it reads
+    save_instances(inst, tmp_path / "set")
+    with pytest.raises(ValueError, match="is the input"):
+        make_demonstrations(tmp_path / "set", tmp_path / "set", solutions=[keep], overwrite=True)
+    with pytest.raises(ValueError, match="lies inside the input"):
+        make_demonstrations(tmp_path / "set", tmp_path / "set" / "d", solutions=[keep])
     # plans longer than max_steps are no candidates: nothing usable is an error
     with pytest.raises(ValueError, match="no source has a usable plan .*1 too long"):
         make_demonstrations(inst, tmp_path / "d", solutions=[keep], max_steps=5)

@@ -5,7 +5,7 @@ Usage (``key=value`` arguments, as ``maif evaluate``)::
     maif demonstrate instances=DIR out=DIR [solutions=DIR[,DIR...]] [solvers=SPEC[,SPEC...]]
         [solver.KEY=VALUE ...] [experiment=NAME] [fov=9] [max_steps=256] [gamma=0.95]
         [preferences=[0.0,0.1,...,1.0]] [copies=each|once] [workers=1] [limit=N]
-        [batch_size=32] [progress=true|false]
+        [batch_size=32] [progress=true|false] [overwrite=false]
 
 Sources (at least one; all of the same instance set, in this order):
 
@@ -25,7 +25,8 @@ with the largest ``omega^T G`` (``G = sum_t gamma^t sum_j r^j_t``) is stored wit
 (once per preference it wins; ``copies=once`` stores it once, with the lower middle of the
 preferences it wins, up to 11x smaller). ``limit`` keeps the first ``N`` instances.
 ``demos.json`` beside the shards records the sources, the instance set, the rule and how often
-each source won.
+each source won. The output follows the rule of every maif writer (``maif.data.output``): never
+an input, a non-empty ``out`` only with ``overwrite=true``, renamed into place when complete.
 
 Example:
     >>> import tempfile
@@ -58,6 +59,7 @@ __all__ = ["demonstrate_main", "parse_arguments"]
 log = logging.getLogger(__name__)
 
 _TOP = {
+    "overwrite",
     "instances",
     "out",
     "solutions",
@@ -167,6 +169,7 @@ def demonstrate_main(argv: list[str]) -> int:
         workers=int(top.get("workers", 1)),
         limit=None if limit is None else int(limit),
         progress=bool(top.get("progress", True)),
+        overwrite=bool(top.get("overwrite", False)),
     )
     counts = info["counts"]
     log.info(

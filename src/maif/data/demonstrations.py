@@ -63,8 +63,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
-import shutil
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -76,6 +74,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 
 from maif.data.instances import load_instances, validate_instances
+from maif.data.output import check_output_dir, prepare_output_dir
 from maif.data.solutions import load_solutions, validate_solution_set
 from maif.data.trajectories import TransitionWriter
 
@@ -555,6 +554,7 @@ def make_demonstrations(
     workers: int = 1,
     limit: int | None = None,
     progress: bool = False,
+    overwrite: bool = False,
 ) -> dict:
     """Write a demonstration set (DESIGN §2) from solution sets and/or solvers it runs.
 
@@ -619,10 +619,12 @@ def make_demonstrations(
             raise ValueError(f"limit must be >= 1, got {limit}")
         instances = instances[: int(limit)]
     out = Path(out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise ValueError(f"{str(out)!r} exists and is not an empty directory")
     if isinstance(solutions, (str, Path, TensorDictBase)):
         solutions = [solutions]
+    # the output rule of every maif writer: never an input, never a non-empty dir unless
+    # overwrite, renamed into place only when complete (checked before any solver runs)
+    read_dirs = [inst_path, *(x for x in solutions if isinstance(x, (str, Path)))]
+    check_output_dir(out, inputs=read_dirs, overwrite=overwrite)
     if isinstance(solvers, str):
         solvers = [solvers]
     sources = [_solution_source(item, i, N_all, limit) for i, item in enumerate(solutions)]
@@ -652,7 +654,6 @@ def make_demonstrations(
                 int(too_long[s].sum()),
                 max_steps,
             )
-    # write next to ``out`` and rename at the end: a failed run leaves no half dataset
     if not valid.any():
         raise ValueError(
             "no source has a usable plan (successful, makespan <= max_steps="
@@ -662,9 +663,8 @@ def make_demonstrations(
                 for s, src in enumerate(sources)
             )
         )
-    work = out.with_name(out.name + ".tmp")
-    if work.exists():
-        raise ValueError(f"{str(work)!r} exists (a crashed run?): remove it first")
+    staging = prepare_output_dir(out, inputs=read_dirs, overwrite=overwrite)
+    work = staging.tmp
     writer = TransitionWriter(work)
     try:
         out_rows = _write_rows(
@@ -681,7 +681,7 @@ def make_demonstrations(
             dict(fov=fov, max_steps=max_steps, gamma=gamma, transform=transform),
         )
     except BaseException:
-        shutil.rmtree(work, ignore_errors=True)
+        staging.abort()
         raise
     returns, winners, n_rows, n_distinct, n_shards = out_rows
     info = {
@@ -720,7 +720,7 @@ def make_demonstrations(
         "wins": _wins(sources, winners, omega),
     }
     (work / "demos.json").write_text(json.dumps(info, indent=2))
-    os.replace(work, out)
+    staging.commit()
     log.info(
         "wrote %d demonstration rows (%d distinct plan transitions) for %d of %d instances to %s",
         n_rows,

@@ -33,7 +33,7 @@ import uuid
 from collections.abc import Iterable
 from pathlib import Path
 
-__all__ = ["OutputDir", "check_not_input", "prepare_output_dir"]
+__all__ = ["OutputDir", "check_not_input", "check_output_dir", "prepare_output_dir"]
 
 log = logging.getLogger(__name__)
 
@@ -152,6 +152,32 @@ def _recover_interrupted_commit(out: Path) -> None:
             old.unlink()
 
 
+def check_output_dir(
+    out: str | Path,
+    inputs: Iterable[str | Path | None] = (),
+    overwrite: bool = False,
+    overwrite_hint: str = "overwrite=true",
+) -> Path:
+    """The checks of :func:`prepare_output_dir` alone (nothing is created): a writer that
+    works long before it writes calls this first, to fail before the work.
+
+    Example:
+        >>> check_output_dir("/nonexistent/out").name
+        'out'
+    """
+    check_not_input(out, inputs)
+    final = Path(out).expanduser()
+    _recover_interrupted_commit(final)
+    if final.exists() and not final.is_dir():
+        raise ValueError(f"output {str(out)!r} exists and is not a directory")
+    if final.is_dir() and any(final.iterdir()) and not overwrite:
+        raise ValueError(
+            f"output directory {str(out)!r} is not empty; pass {overwrite_hint} to replace it "
+            "(it is replaced only once the new output is complete)"
+        )
+    return final
+
+
 def prepare_output_dir(
     out: str | Path,
     inputs: Iterable[str | Path | None] = (),
@@ -176,16 +202,7 @@ def prepare_output_dir(
             is a non-empty directory and not ``overwrite``; a ``.partial`` exists and neither
             ``resume`` nor ``overwrite`` is given.
     """
-    check_not_input(out, inputs)
-    final = Path(out).expanduser()
-    _recover_interrupted_commit(final)
-    if final.exists() and not final.is_dir():
-        raise ValueError(f"output {str(out)!r} exists and is not a directory")
-    if final.is_dir() and any(final.iterdir()) and not overwrite:
-        raise ValueError(
-            f"output directory {str(out)!r} is not empty; pass {overwrite_hint} to replace it "
-            "(it is replaced only once the new output is complete)"
-        )
+    final = check_output_dir(out, inputs, overwrite, overwrite_hint)
     final.parent.mkdir(parents=True, exist_ok=True)
     if not resumable:
         tmp = final.parent / f".{final.name}.tmp-{uuid.uuid4().hex[:8]}"
