@@ -1,4 +1,4 @@
-"""Instance sets, solution sets and MovingAI import (DESIGN §2)."""
+"""Instance sets, solution sets, transition datasets and MovingAI import (DESIGN §2)."""
 
 from __future__ import annotations
 
@@ -8,22 +8,33 @@ from maif.data.instances import (
     save_instances,
     validate_instances,
 )
+from maif.data.movingai import Scenario, load_movingai, read_map, read_scen
+from maif.data.solutions import (
+    METRIC_COLUMNS,
+    load_solutions,
+    make_solution_set,
+    save_solutions,
+    summarize,
+    validate_solution_set,
+)
+from maif.data.trajectories import TransitionWriter, load_transitions, prefill_buffer
 
 __all__ = [
     "METRIC_COLUMNS",
-    "load_solutions",
-    "make_solution_set",
-    "save_solutions",
-    "summarize",
-    "validate_solution_set",
+    "Scenario",
     "TransitionWriter",
     "load_instances",
     "load_movingai",
+    "load_solutions",
     "load_transitions",
     "make_instance_set",
+    "make_solution_set",
     "prefill_buffer",
     "read_map",
     "read_scen",
     "save_instances",
+    "save_solutions",
+    "summarize",
     "validate_instances",
+    "validate_solution_set",
 ]

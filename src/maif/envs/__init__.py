@@ -6,7 +6,7 @@ from maif.envs.bfs import direction_maps, distance_maps
 from maif.envs.dynamics import ACTION_DELTAS, resolve_moves
 from maif.envs.generator import InstanceGenerator
 from maif.envs.grid import instances_from_maps, parse_actions, parse_map, render_map
-from maif.envs.gym_view import MAiFGymEnv, register_envs  # importing registers maif/MAiF-v0
+from maif.envs.gym_view import MAiFGymEnv, register_envs
 from maif.envs.maif_env import MAiFEnv
 from maif.envs.render import render_env, render_frame, rollout_frames
 from maif.envs.transforms import PreferenceTransform, ShortestPathShaping

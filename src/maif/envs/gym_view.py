@@ -22,15 +22,15 @@ Seeding: ``reset(seed=s)`` reseeds ``np_random``; every reset then draws its ins
 a seeded reset followed by unseeded ones replays exactly. ``reset(options={"index": i})`` picks
 instance ``i`` of an instance set.
 
-Registration: importing this module registers ``maif/MAiF-v0`` (:func:`register_envs`, which
-is idempotent), without the passive env checker, as ``mo_gymnasium.make`` does, since that
-checker warns on vector rewards. Gymnasium >= 1.0 does not load ``gymnasium.envs`` entry
-points, so use ``gymnasium.make("maif.envs.gym_view:maif/MAiF-v0", ...)`` or import the module
-(or ``maif.envs``, once it imports this one) first.
+Registration: ``import maif`` registers ``maif/MAiF-v0`` (by import path, so without
+importing torch or this module), without the passive env checker, as ``mo_gymnasium.make``
+does, since that checker warns on vector rewards. Gymnasium >= 1.0 no longer loads
+``gymnasium.envs`` entry points, hence the registration on import; :func:`register_envs` is the
+same idempotent call.
 
 Example:
     >>> import gymnasium as gym
-    >>> import maif.envs.gym_view  # registers maif/MAiF-v0
+    >>> import maif  # registers maif/MAiF-v0
     >>> env = gym.make("maif/MAiF-v0", map_size=16, formation_size=4, num_agents=3)
     >>> obs, info = env.reset(seed=0)
     >>> obs["observation"].shape, obs["relative_position"].shape, info["positions"].shape
@@ -52,6 +52,7 @@ import torch
 from gymnasium import spaces
 from tensordict import TensorDictBase
 
+from maif import GYM_ENV_ID, _register_gymnasium_envs
 from maif.data.instances import load_instances, validate_instances
 from maif.envs.generator import InstanceGenerator
 from maif.envs.maif_env import REWARD_COLLISION, REWARD_GOAL, MAiFEnv
@@ -62,7 +63,7 @@ __all__ = ["ENV_ID", "MAiFGymEnv", "register_envs"]
 logger = logging.getLogger(__name__)
 
 #: The Gymnasium id of :class:`MAiFGymEnv`.
-ENV_ID = "maif/MAiF-v0"
+ENV_ID = GYM_ENV_ID
 _OBS_KEYS = ("observation", "relative_position", "mean_action")
 
 
@@ -269,10 +270,7 @@ def register_envs() -> None:
         >>> "maif/MAiF-v0" in gym.registry
         True
     """
-    if ENV_ID in gym.registry:
-        return
-    # like mo_gymnasium.make: the passive checker would warn about the vector reward
-    gym.register(ENV_ID, entry_point="maif.envs.gym_view:MAiFGymEnv", disable_env_checker=True)
+    _register_gymnasium_envs()  # the one registration, also run by ``import maif``
 
 
 register_envs()
