@@ -6,6 +6,7 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 import torch
+from PIL import Image
 from tensordict import TensorDict
 from torchrl.envs import TransformedEnv
 
@@ -21,6 +22,7 @@ from maif.envs.render import (
     render_main,
     replay_frames,
     rollout_frames,
+    write_gif,
 )
 
 CELL = 8
@@ -155,7 +157,33 @@ def test_render_main_solutions(instance_dir, tmp_path):
         render_main([f"instances={instance_dir}", f"solutions={tmp_path / 'sol'}", f"out={out}"])
         == 0
     )
-    assert len(imageio.mimread(out)) == 3
+    assert len(imageio.mimread(out)) == 2  # t = 0 and the makespan t = 1, not the padding
+
+
+def test_replay_stops_at_makespan_and_holds_last_frame(tmp_path):
+    inst = make_instance_set(**parse_map("a..A"))[0]
+    # solved at t = 3, padded to T = 8 as a solution set pads to its longest path
+    paths = torch.tensor([[[0, 0], [0, 1], [0, 2]] + [[0, 3]] * 6])
+    assert len(replay_frames(inst, paths, cell=4)) == 4
+    assert len(replay_frames(inst, paths, cell=4, makespan=3)) == 4
+    assert len(replay_frames(inst, paths, cell=4, makespan=8)) == 9
+    with pytest.raises(ValueError, match="makespan 9"):
+        replay_frames(inst, paths, cell=4, makespan=9)
+    out = write_gif(replay_frames(inst, paths, cell=4), tmp_path / "r.gif", fps=4, hold_s=1.5)
+    with Image.open(out) as im:
+        durations = []
+        for k in range(im.n_frames):
+            im.seek(k)
+            durations.append(im.info["duration"])
+    assert durations == [250, 250, 250, 1500]  # ms: fps is honoured, the end is held
+
+
+def test_render_main_fps_sets_frame_delay(instance_dir, tmp_path):
+    out = tmp_path / "fps.gif"
+    args = [f"instances={instance_dir}", f"out={out}", "max_steps=3", "fps=20"]
+    assert render_main(args) == 0
+    with Image.open(out) as im:
+        assert im.info["duration"] == 50
 
 
 @pytest.mark.parametrize(

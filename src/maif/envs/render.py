@@ -253,19 +253,25 @@ def rollout_frames(
 
 
 def replay_frames(
-    instance: TensorDictBase, paths: torch.Tensor, cell: int = 16
+    instance: TensorDictBase,
+    paths: torch.Tensor,
+    cell: int = 16,
+    makespan: int | None = None,
 ) -> list[np.ndarray]:
-    """Draw the joint paths ``[M, T+1, 2]`` of one solved instance (DESIGN §2).
+    """Draw the joint paths ``[M, T+1, 2]`` of one solved instance (DESIGN §2), ``t = 0..T_end``.
 
-    The goals switch at ``switch_step`` for dynamic instances.
+    Solution sets pad every path to the set's longest one by repeating its last cell, so the
+    replay stops at the instance's own end: ``makespan`` when given (a solved instance's
+    ``makespan`` column), else the last step at which any agent moves. The goals switch at
+    ``switch_step`` for dynamic instances (a switch after the last move is still shown).
 
     Example:
         >>> import torch
         >>> from maif.data import make_instance_set
         >>> from maif.envs.grid import parse_map
         >>> inst = make_instance_set(**parse_map("a.A"))[0]
-        >>> paths = torch.tensor([[[0, 0], [0, 1], [0, 2]]])
-        >>> len(replay_frames(inst, paths, cell=4))
+        >>> paths = torch.tensor([[[0, 0], [0, 1], [0, 2], [0, 2], [0, 2]]])  # padded to T = 4
+        >>> len(replay_frames(inst, paths, cell=4))  # makespan 2: t = 0, 1, 2
         3
     """
     grid = instance["grid"]
@@ -274,26 +280,60 @@ def replay_frames(
         raise ValueError(
             f"paths must be [M={M}, T+1, 2] for this instance, got {list(paths.shape)}"
         )
-    t = torch.arange(paths.shape[1])
+    T = paths.shape[1] - 1
     sw = instance.get("goals_switch", None)
     step = instance.get("switch_step", None)
-    goals = goals_at(t, instance["goals"], sw, step)  # [T+1, M, 2]
-    pos = paths.transpose(0, 1)
+    if makespan is None:
+        moved = (paths[:, 1:] != paths[:, :-1]).any(-1).any(0).nonzero()
+        end = int(moved[-1]) + 1 if moved.numel() else 0
+        if sw is not None and step is not None:
+            end = max(end, min(int(step), T))
+    else:
+        end = int(makespan)
+        if not 0 <= end <= T:
+            raise ValueError(f"makespan {end} outside the paths' 0..{T} steps")
+    t = torch.arange(end + 1)
+    goals = goals_at(t, instance["goals"], sw, step)  # [T_end+1, M, 2]
+    pos = paths[:, : end + 1].transpose(0, 1)
     F = formation_deviation(pos, goals)
     return [
         render_frame(grid, pos[k], goals[k], float(F[k]), cell=cell, step=k) for k in range(len(t))
     ]
 
 
-def write_gif(frames: list[np.ndarray], out: str | Path, fps: float = 8) -> Path:
-    """Write frames as a looping GIF with imageio; returns the path."""
+def write_gif(
+    frames: list[np.ndarray], out: str | Path, fps: float = 8, hold_s: float = 1.0
+) -> Path:
+    """Write frames as a looping GIF at ``fps`` frames per second; returns the path.
+
+    The last frame is held for ``hold_s`` seconds (at least one frame time) so a viewer sees
+    the final state before the loop restarts. imageio >= 2.28 reads ``duration`` in
+    milliseconds per frame (GIF stores it in hundredths of a second); Pillow merges identical
+    consecutive frames into one longer frame.
+
+    Example:
+        >>> import tempfile, numpy as np
+        >>> from PIL import Image
+        >>> frames = [np.full((4, 4, 3), 80 * k, np.uint8) for k in range(3)]
+        >>> with tempfile.TemporaryDirectory() as d:
+        ...     path = write_gif(frames, d + "/a.gif", fps=5)
+        ...     with Image.open(path) as im:
+        ...         im.n_frames, im.info["duration"]
+        (3, 200)
+    """
     import imageio.v2 as imageio
 
     if not frames:
         raise ValueError("no frames to write")
+    if not fps > 0:
+        raise ValueError(f"fps must be > 0, got {fps}")
+    if not hold_s >= 0:
+        raise ValueError(f"hold_s must be >= 0, got {hold_s}")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    imageio.mimsave(out, frames, duration=1.0 / float(fps), loop=0)
+    frame_ms = 1000.0 / float(fps)
+    durations = [frame_ms] * (len(frames) - 1) + [max(frame_ms, 1000.0 * hold_s)]
+    imageio.mimsave(out, frames, duration=durations, loop=0)
     return out
 
 
@@ -386,7 +426,12 @@ def render_main(argv: list[str]) -> int:
             raise ValueError(
                 f"index {index} out of range: {str(sol_dir)!r} holds {solutions.shape[0]} solutions"
             )
-        frames = replay_frames(instances[index], solutions["paths"][index].clone(), cell=cell)
+        makespan = None
+        if solutions.get("success", None) is not None and bool(solutions["success"][index]):
+            makespan = int(solutions["makespan"][index])
+        frames = replay_frames(
+            instances[index], solutions["paths"][index].clone(), cell=cell, makespan=makespan
+        )
         what = f"solutions {str(sol_dir)!r}"
     else:
         name = args["solver"]
