@@ -18,8 +18,9 @@ def generate_main(argv: list[str]) -> int:
 
     Example:
         >>> import tempfile
+        >>> tmp = tempfile.TemporaryDirectory()  # removed with the test
         >>> generate_main(["--map-size", "12", "--formation-size", "3", "--agents", "4",
-        ...                "--num", "2", "--seed", "0", "--out", tempfile.mkdtemp()])
+        ...                "--num", "2", "--seed", "0", "--out", tmp.name])
         0
     """
     p = argparse.ArgumentParser(prog="maif generate", description=__doc__)

@@ -11,7 +11,8 @@ Example:
     >>> from maif.envs.grid import parse_map
     >>> from maif.data import make_instance_set, save_instances, load_instances
     >>> td = make_instance_set(**parse_map("a.A\\n..."))
-    >>> d = tempfile.mkdtemp()
+    >>> tmp = tempfile.TemporaryDirectory()  # removed with the test
+    >>> d = tmp.name
     >>> _ = save_instances(td, d)
     >>> load_instances(d)["goals"].tolist()
     [[[0, 2]]]

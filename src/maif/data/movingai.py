@@ -21,7 +21,8 @@ formation (so ``F(0)`` is generally not 0, unlike the paper protocol).
 
 Example:
     >>> import tempfile, pathlib
-    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> tmp = tempfile.TemporaryDirectory()  # removed with the test
+    >>> d = pathlib.Path(tmp.name)
     >>> _ = (d / "m.map").write_text("type octile\\nheight 2\\nwidth 3\\nmap\\n..@\\n...\\n")
     >>> rows = ["version 1", "0 m.map 3 2 0 0 2 1 3", "0 m.map 3 2 1 0 1 1 1"]
     >>> _ = (d / "m.scen").write_text("\\n".join(rows) + "\\n")
@@ -59,7 +60,8 @@ def read_map(path: str | Path) -> torch.Tensor:
 
     Example:
         >>> import tempfile, pathlib
-        >>> p = pathlib.Path(tempfile.mkdtemp()) / "a.map"
+        >>> tmp = tempfile.TemporaryDirectory()  # removed with the test
+        >>> p = pathlib.Path(tmp.name) / "a.map"
         >>> _ = p.write_text("type octile\\nheight 1\\nwidth 3\\nmap\\n.@T\\n")
         >>> read_map(p).tolist()
         [[False, True, True]]
@@ -144,7 +146,8 @@ def read_scen(path: str | Path) -> Scenario:
 
     Example:
         >>> import tempfile, pathlib
-        >>> p = pathlib.Path(tempfile.mkdtemp()) / "a.scen"
+        >>> tmp = tempfile.TemporaryDirectory()  # removed with the test
+        >>> p = pathlib.Path(tmp.name) / "a.scen"
         >>> _ = p.write_text("version 1\\n3\\ta.map\\t8\\t4\\t5\\t1\\t7\\t2\\t3.41421356\\n")
         >>> s = read_scen(p)
         >>> s.starts.tolist(), s.goals.tolist(), s.map_sizes.tolist()  # (row, col); (H, W)

@@ -14,7 +14,8 @@ Example:
     ...                        makespan=[0, -1], runtime_s=[0.1, 0.2])
     >>> rows = [{"success": 1.0, "makespan": 0.0, "F_avg": 0.0, "runtime_s": 0.1},
     ...         {"success": 0.0, "runtime_s": 0.2}]
-    >>> d = tempfile.mkdtemp()
+    >>> tmp = tempfile.TemporaryDirectory()  # removed with the test
+    >>> d = tmp.name
     >>> _ = save_solutions(td, d, rows)
     >>> sol, rows2, summary = load_solutions(d)
     >>> sol["success"].tolist(), summary["success_rate"]

@@ -10,7 +10,8 @@ Example:
     >>> import tempfile, torch
     >>> from tensordict import TensorDict
     >>> from maif.data.trajectories import TransitionWriter, load_transitions
-    >>> d = tempfile.mkdtemp()
+    >>> tmp = tempfile.TemporaryDirectory()  # removed with the test
+    >>> d = tmp.name
     >>> w = TransitionWriter(d)
     >>> _ = w.write(TensorDict({"x": torch.arange(3)}, [3]))
     >>> _ = w.write(TensorDict({"x": torch.arange(2)}, [2]))

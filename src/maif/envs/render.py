@@ -388,7 +388,8 @@ def render_main(argv: list[str]) -> int:
         >>> import tempfile, os
         >>> from maif.data import save_instances
         >>> from maif.envs import InstanceGenerator
-        >>> d = tempfile.mkdtemp()
+        >>> tmp = tempfile.TemporaryDirectory()  # removed with the test
+        >>> d = tmp.name
         >>> _ = save_instances(InstanceGenerator(8, 3, 2, seed=0).sample(2), d + "/inst")
         >>> render_main([f"instances={d}/inst", "index=1", f"out={d}/ep.gif", "max_steps=4"])
         0

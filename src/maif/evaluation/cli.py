@@ -15,7 +15,8 @@ Example:
     >>> import tempfile
     >>> from maif.envs.grid import parse_map
     >>> from maif.data import make_instance_set, save_instances
-    >>> src, dst = tempfile.mkdtemp(), tempfile.mkdtemp()
+    >>> tmp = tempfile.TemporaryDirectory()  # removed with the test
+    >>> src, dst = tmp.name + "/src", tmp.name + "/dst"
     >>> _ = save_instances(make_instance_set(**parse_map("a.A")), src)
     >>> evaluate_main(["solver=spp", "solver.lam=0.9", f"instances={src}", f"out={dst}",
     ...                "progress=false"])

@@ -9,7 +9,8 @@ saving keeps its previous checkpoint.
 Example:
     >>> import tempfile, pathlib
     >>> from maif.trainers.checkpoint import read_checkpoint, write_checkpoint
-    >>> path = pathlib.Path(tempfile.mkdtemp()) / "last.pt"
+    >>> tmp = tempfile.TemporaryDirectory()  # removed with the test
+    >>> path = pathlib.Path(tmp.name) / "last.pt"
     >>> _ = write_checkpoint({"config": {}, "counters": {"iteration": 3}}, path)
     >>> read_checkpoint(path)["counters"]["iteration"]
     3

@@ -8,7 +8,8 @@ Example:
     >>> import tempfile
     >>> from maif.trainers.config import TrainConfig
     >>> from maif.trainers.loggers import make_logger
-    >>> logger = make_logger(TrainConfig(), tempfile.mkdtemp())
+    >>> tmp = tempfile.TemporaryDirectory()  # removed with the test
+    >>> logger = make_logger(TrainConfig(), tmp.name)
     >>> type(logger).__name__
     'CSVLogger'
 """

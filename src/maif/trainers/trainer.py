@@ -64,7 +64,8 @@ class MFCEQTrainer:
     Example:
         >>> import tempfile
         >>> from maif.trainers import MFCEQTrainer, load_config
-        >>> cfg = load_config(["experiment=smoke", f"out_dir={tempfile.mkdtemp()}",
+        >>> tmp = tempfile.TemporaryDirectory()  # removed with the test
+        >>> cfg = load_config(["experiment=smoke", f"out_dir={tmp.name}",
         ...                    "collector.total_frames=64", "progress=false", "eval.every=0"])
         >>> trainer = MFCEQTrainer(cfg)
         >>> trainer.train().frames
