@@ -176,6 +176,11 @@ def test_replay_stops_at_makespan_and_holds_last_frame(tmp_path):
             im.seek(k)
             durations.append(im.info["duration"])
     assert durations == [250, 250, 250, 1500]  # ms: fps is honoured, the end is held
+    # an instance solved at t = 0 replays as one held frame
+    still = torch.tensor([[[0, 3]] * 4])
+    out = write_gif(replay_frames(inst, still, cell=4), tmp_path / "s.gif", fps=4, hold_s=1.5)
+    with Image.open(out) as im:
+        assert im.n_frames == 1 and im.info["duration"] == 1500
 
 
 def test_render_main_fps_sets_frame_delay(instance_dir, tmp_path):

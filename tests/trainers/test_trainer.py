@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -17,6 +18,7 @@ from maif.trainers import MFCEQTrainer, greedy_rollout, load_config
 from maif.trainers.checkpoint import read_checkpoint
 from maif.trainers.curriculum import Curriculum
 from maif.trainers.solver import load_policy_network
+from tests.trainers.wandb_records import summarize_run
 
 
 def smoke(tmp_path, *extra):
@@ -208,19 +210,56 @@ def test_two_collector_processes(tmp_path):
     assert trainer.frames == 256 and trainer.updates > 0
 
 
+def _wandb_env():
+    return {k: v for k, v in os.environ.items() if k.startswith("WANDB_") and k != "WANDB_SERVICE"}
+
+
 @pytest.mark.slow
-def test_wandb_offline_writes_its_files(tmp_path, monkeypatch):
-    pytest.importorskip("wandb")
-    monkeypatch.setenv("WANDB_MODE", "offline")
-    cfg = smoke(
-        tmp_path, "logger=wandb", "collector.total_frames=128", "eval.every=2", "eval.gif_every=1"
-    )
-    trainer = MFCEQTrainer(cfg).train()
-    trainer.logger.experiment.finish()
-    runs = list((tmp_path / "wandb").glob("offline-run-*"))
-    assert runs, list(tmp_path.rglob("*"))
-    assert list(runs[0].glob("*.wandb"))
-    assert list((tmp_path / "eval").glob("*.gif"))
+def test_wandb_two_runs_in_one_process_are_complete(tmp_path):
+    wandb = pytest.importorskip("wandb")
+    env_before = _wandb_env()
+    runs = []
+    for name in ("first", "second"):
+        cfg = smoke(
+            tmp_path / name,
+            "logger=wandb",
+            "collector.total_frames=128",
+            "eval.every=2",
+            "eval.gif_every=1",
+        )
+        MFCEQTrainer(cfg).train()
+        assert wandb.run is None, "train() left its W&B run open"
+        # WANDB_SERVICE is wandb's own pointer to its service process, kept for reuse
+        assert _wandb_env() == env_before, "train() changed WANDB_* variables"
+        found = list((tmp_path / name / "wandb").glob("offline-run-*"))
+        assert len(found) == 1, list((tmp_path / name).rglob("*"))
+        runs.append(found[0])
+    assert runs[0] != runs[1]
+    for run, name in zip(runs, ("first", "second"), strict=True):
+        info = summarize_run(run)  # wandb-core keeps config and metrics in run-<id>.wandb
+        assert info["exit_code"] == 0, "the run was not finished"
+        assert info["config"]["out_dir"] == str(tmp_path / name)  # its own config
+        assert {"eval/success_rate", "train/loss"} <= info["history_keys"]
+        assert "HandleAbandonedError" not in (run / "logs" / "debug.log").read_text()
+    assert list((tmp_path / "first" / "eval").glob("*.gif"))
+
+
+@pytest.mark.slow
+def test_wandb_run_finished_when_train_raises(tmp_path):
+    wandb = pytest.importorskip("wandb")
+    cfg = smoke(tmp_path, "logger=wandb", "collector.total_frames=128", "eval.every=0")
+    trainer = MFCEQTrainer(cfg)
+
+    def boom(trainer, payload):
+        raise RuntimeError("boom")
+
+    trainer.register_hook("post_update", boom)
+    with pytest.raises(RuntimeError, match="boom"):
+        trainer.train()
+    assert wandb.run is None
+    (run,) = (tmp_path / "wandb").glob("offline-run-*")
+    info = summarize_run(run)
+    assert info["exit_code"] == 1 and info["config"]["out_dir"] == str(tmp_path)
 
 
 def test_evaluate_cli_with_a_checkpoint(tmp_path):

@@ -333,7 +333,8 @@ def write_gif(
     out.parent.mkdir(parents=True, exist_ok=True)
     frame_ms = 1000.0 / float(fps)
     durations = [frame_ms] * (len(frames) - 1) + [max(frame_ms, 1000.0 * hold_s)]
-    imageio.mimsave(out, frames, duration=durations, loop=0)
+    # Pillow takes a per-frame list only for several frames
+    imageio.mimsave(out, frames, duration=durations if len(frames) > 1 else durations[0], loop=0)
     return out
 
 

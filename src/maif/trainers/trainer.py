@@ -38,7 +38,7 @@ from maif.trainers.checkpoint import (
 )
 from maif.trainers.config import TrainConfig
 from maif.trainers.curriculum import Curriculum
-from maif.trainers.loggers import make_logger
+from maif.trainers.loggers import finish_logger, make_logger
 from maif.trainers.solver import greedy_rollout
 
 __all__ = ["MFCEQTrainer", "HOOK_EVENTS"]
@@ -298,9 +298,13 @@ class MFCEQTrainer:
                         break  # the collector ran out of frames
                 finally:
                     collector.shutdown()
+        except BaseException:
+            finish_logger(self.logger, exit_code=1)  # a failed run is closed, not abandoned
+            raise
         finally:
             bar.close()
         self.save()
+        finish_logger(self.logger)
         return self
 
     # ------------------------------------------------------------------ evaluation
