@@ -104,7 +104,7 @@ def paper_cells(p):
 
 
 def instances(n, seed, **kw):
-    return InstanceGenerator(seed=seed, **kw).sample(n)
+    return InstanceGenerator(seed=seed, **kw).sample_set(n)  # as `maif generate` does
 
 
 def table(title, key_name, settings, paper, args, records, **common):

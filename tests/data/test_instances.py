@@ -43,7 +43,8 @@ def test_generate_cli(tmp_path):
     assert rc == 0
     td = load_instances(out)
     assert td.batch_size == (4,) and td["starts"].shape == (4, 6, 2)
-    assert (td == InstanceGenerator(20, 5, 6, dynamic=True, seed=3).sample(4)).all()
+    # instance i is drawn from (seed, i) alone (sample_set), not from one running RNG
+    assert (td == InstanceGenerator(20, 5, 6, dynamic=True, seed=3).sample_set(4)).all()
 
 
 def test_generate_cli_reports_bad_input(tmp_path, capsys):

@@ -1,16 +1,71 @@
-"""``maif generate``: write a seeded instance set (DESIGN §1 protocol, §2 format)."""
+"""``maif generate``: write a seeded instance set (DESIGN §1 protocol, §2 format).
+
+Arguments are ``key=value`` like every ``maif`` command; ``--key value`` flags (``--map-size
+32``, ``--dynamic``) are accepted as an alias. Instance ``i`` depends only on ``(seed, i)`` and
+the setting (:meth:`~maif.envs.InstanceGenerator.sample_set`), so ``num=10`` writes the first
+10 instances of ``num=100``.
+"""
 
 from __future__ import annotations
 
-import argparse
 import logging
 
+from maif.cli import REQUIRED, CommandHelp, flags_to_key_values
 from maif.data.instances import save_instances
 from maif.envs.generator import InstanceGenerator
 
-__all__ = ["generate_main"]
+__all__ = ["HELP", "generate_main"]
 
 logger = logging.getLogger(__name__)
+
+#: key -> (default, type, meaning)
+_KEYS: dict[str, tuple[object, type, str]] = {
+    "map_size": (REQUIRED, int, "L of the L x L map"),
+    "formation_size": (REQUIRED, int, "f of the f x f start and goal squares"),
+    "agents": (REQUIRED, int, "number of agents M"),
+    "num": (REQUIRED, int, "number of instances N"),
+    "out": (REQUIRED, str, "output directory (a TensorDict memmap, DESIGN §2)"),
+    "density": (0.1, float, "obstacle density"),
+    "seed": (0, int, "instance i depends only on (seed, i) and the setting"),
+    "dynamic": (False, bool, "add a formation switch (goals_switch, switch_step)"),
+    "switch_step": (30, int, "step of the switch of dynamic instances"),
+}
+
+HELP = CommandHelp(
+    usage="generate map_size=L formation_size=f agents=M num=N out=DIR [key=value ...]",
+    purpose="Write a seeded instance set of the paper protocol (DESIGN §1): obstacles outside "
+    "the top-left and bottom-right f x f squares, starts in the top-left square, goals the "
+    "same shape in the bottom-right one. --key value flags are an alias of key=value.",
+    keys=[(k, d, m) for k, (d, _, m) in _KEYS.items()],
+    examples=[
+        "maif generate map_size=32 formation_size=9 agents=10 num=20 seed=0 out=sets/32x32_m10",
+        "maif generate --map-size 32 --formation-size 9 --agents 10 --num 20 --out sets/a",
+    ],
+)
+
+
+def _parse(argv: list[str]) -> dict:
+    args: dict = {}
+    for item in flags_to_key_values(argv, booleans=["dynamic"]):
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"expected key=value (or --key value), got {item!r}")
+        if key not in _KEYS:
+            raise ValueError(f"unknown key {key!r} for maif generate; keys: {', '.join(_KEYS)}")
+        kind = _KEYS[key][1]
+        if kind is bool:
+            if raw.lower() not in ("true", "false", "1", "0"):
+                raise ValueError(f"{key} must be true or false, got {raw!r}")
+            args[key] = raw.lower() in ("true", "1")
+            continue
+        try:
+            args[key] = kind(raw)
+        except ValueError:
+            raise ValueError(f"{key} must be {kind.__name__}, got {raw!r}") from None
+    missing = [k for k, (d, _, _) in _KEYS.items() if d is REQUIRED and k not in args]
+    if missing:
+        raise ValueError(f"maif generate needs {', '.join(f'{k}=...' for k in missing)}")
+    return {k: args.get(k, d) for k, (d, _, _) in _KEYS.items()}
 
 
 def generate_main(argv: list[str]) -> int:
@@ -19,30 +74,20 @@ def generate_main(argv: list[str]) -> int:
     Example:
         >>> import tempfile
         >>> tmp = tempfile.TemporaryDirectory()  # removed with the test
-        >>> generate_main(["--map-size", "12", "--formation-size", "3", "--agents", "4",
-        ...                "--num", "2", "--seed", "0", "--out", tmp.name])
+        >>> generate_main(["map_size=12", "formation_size=3", "agents=4", "num=2", "seed=0",
+        ...                f"out={tmp.name}"])
         0
     """
-    p = argparse.ArgumentParser(prog="maif generate", description=__doc__)
-    p.add_argument("--map-size", type=int, required=True, help="L of the L x L map")
-    p.add_argument("--formation-size", type=int, required=True, help="f of the f x f squares")
-    p.add_argument("--agents", type=int, required=True, help="number of agents M")
-    p.add_argument("--num", type=int, required=True, help="number of instances N")
-    p.add_argument("--density", type=float, default=0.1, help="obstacle density (0.1)")
-    p.add_argument("--seed", type=int, default=0, help="RNG seed (0)")
-    p.add_argument("--dynamic", action="store_true", help="add a formation switch")
-    p.add_argument("--switch-step", type=int, default=30, help="step of the switch (30)")
-    p.add_argument("--out", required=True, help="output directory")
-    a = p.parse_args(argv)
+    a = _parse(list(argv))
     gen = InstanceGenerator(
-        map_size=a.map_size,
-        formation_size=a.formation_size,
-        num_agents=a.agents,
-        density=a.density,
-        dynamic=a.dynamic,
-        switch_step=a.switch_step,
-        seed=a.seed,
+        map_size=a["map_size"],
+        formation_size=a["formation_size"],
+        num_agents=a["agents"],
+        density=a["density"],
+        dynamic=a["dynamic"],
+        switch_step=a["switch_step"],
+        seed=a["seed"],
     )
-    path = save_instances(gen.sample(a.num), a.out)
-    logger.info("wrote %d instances to %s", a.num, path)
+    path = save_instances(gen.sample_set(a["num"]), a["out"])
+    logger.info("wrote %d instances to %s", a["num"], path)
     return 0

@@ -14,11 +14,15 @@ different map sizes are padded on the bottom and right with obstacles to the lar
 changes nothing: outside the map counts as obstacle everywhere in maif.
 
 Generation runs on the CPU with a ``torch.Generator``: the same seed gives the same instances on
-any machine.
+any machine. :meth:`InstanceGenerator.sample` draws a batch from the generator's running RNG
+(training); :meth:`InstanceGenerator.sample_set` (``maif generate``) draws instance ``i`` from
+its own RNG seeded by ``(seed, i)`` alone, so a set of 10 is the prefix of a set of 100 with
+the same seed and setting.
 """
 
 from __future__ import annotations
 
+import hashlib
 import logging
 from dataclasses import dataclass, field
 
@@ -27,7 +31,7 @@ from tensordict import TensorDict
 
 from maif.envs.bitbfs import reachable
 
-__all__ = ["InstanceGenerator"]
+__all__ = ["InstanceGenerator", "instance_seed"]
 
 logger = logging.getLogger(__name__)
 
@@ -41,6 +45,17 @@ def _bounds(name: str, value, cast) -> tuple:
     if lo > hi:
         raise ValueError(f"{name} range ({lo}, {hi}) is empty")
     return lo, hi
+
+
+def instance_seed(seed: int, index: int) -> int:
+    """The RNG seed of instance ``index`` of the set with ``seed`` (a 63-bit hash of both).
+
+    Example:
+        >>> instance_seed(0, 1) != instance_seed(1, 0)
+        True
+    """
+    digest = hashlib.blake2b(f"maif:{int(seed)}:{int(index)}".encode(), digest_size=8).digest()
+    return int.from_bytes(digest, "little") >> 1
 
 
 @dataclass
@@ -133,6 +148,47 @@ class InstanceGenerator:
         n = free_zone.shape[0]
         flat = self._pick((~free_zone & inside).view(n, -1), count)
         return flat.view_as(inside) | ~inside
+
+    def sample_set(self, n: int, start: int = 0) -> TensorDict:
+        """Instances ``start .. start + n - 1`` of the set of this seed and setting.
+
+        Instance ``i`` is drawn from its own RNG seeded by ``(seed, i)`` only, so it does not
+        depend on ``n`` (a set of 10 is the prefix of a set of 100) and one instance can be
+        regenerated alone. Needs a fixed ``num_agents`` and an integer ``seed``; ranges of the
+        other parameters are drawn per instance as in :meth:`sample`. The generator's running
+        RNG (used by :meth:`sample`) is left untouched.
+
+        Example:
+            >>> gen = InstanceGenerator(map_size=12, formation_size=3, num_agents=3, seed=7)
+            >>> a, b = gen.sample_set(5), gen.sample_set(2)
+            >>> bool((a[:2] == b).all()), bool((a[3:] == gen.sample_set(2, start=3)).all())
+            (True, True)
+        """
+        if n < 1:
+            raise ValueError(f"number of instances must be >= 1, got {n}")
+        if start < 0:
+            raise ValueError(f"start must be >= 0, got {start}")
+        if self.seed is None:
+            raise ValueError("sample_set needs an integer seed: instance i is seeded by (seed, i)")
+        if self._M[0] != self._M[1]:
+            raise ValueError(
+                f"sample_set needs a fixed num_agents (all instances of a set share M), "
+                f"got the range {self.num_agents}"
+            )
+        saved = self.rng.get_state()
+        parts = []
+        try:
+            for i in range(start, start + n):
+                self.rng.manual_seed(instance_seed(int(self.seed), i))
+                parts.append(self.sample(1))
+        finally:
+            self.rng.set_state(saved)
+        H = max(p["grid"].shape[-1] for p in parts)
+        if any(p["grid"].shape[-1] != H for p in parts):  # map-size ranges: pad like sample
+            for p in parts:
+                pad = H - p["grid"].shape[-1]
+                p["grid"] = torch.nn.functional.pad(p["grid"], (0, pad, 0, pad), value=True)
+        return torch.cat(parts)
 
     def sample(self, n: int, num_agents: int | None = None) -> TensorDict:
         """Sample ``n`` instances (all with the same ``M``)."""

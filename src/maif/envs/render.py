@@ -40,6 +40,7 @@ from tensordict import TensorDict, TensorDictBase
 from maif.metrics import formation_deviation, goals_at
 
 __all__ = [
+    "HELP",
     "CAPTION_HEIGHT",
     "POLICIES",
     "agent_colors",
@@ -338,6 +339,34 @@ def write_gif(
     return out
 
 
+def _render_help():
+    from maif.cli import REQUIRED, CommandHelp
+
+    meaning = {
+        "instances": "instance set directory",
+        "index": "which instance",
+        "solver": f"policy to roll out: {', '.join(sorted(POLICIES))}",
+        "solutions": "replay this solution set's paths instead (any solver, maif evaluate)",
+        "out": "the GIF to write",
+        "max_steps": "rollout step limit",
+        "seed": "seed of the random policy",
+        "fps": "frames per second (the last frame is held 1 s)",
+        "cell": "pixels per grid cell",
+    }
+    return CommandHelp(
+        usage="render instances=DIR [index=0] [solver=random | solutions=DIR] [out=episode.gif]",
+        purpose="Write a GIF of one episode of instance `index`: a rollout of a policy, or the "
+        "replay of a solution set's paths up to the instance's makespan.",
+        keys=[
+            (k, REQUIRED if k == "instances" else v, meaning[k]) for k, v in _RENDER_KEYS.items()
+        ],
+        examples=["maif render instances=sets/32x32_m10 index=0 solver=random out=episode.gif"],
+    )
+
+
+#: what ``maif render --help`` prints.
+HELP = _render_help
+
 _RENDER_KEYS = {
     "instances": None,
     "index": "0",
@@ -397,9 +426,12 @@ def render_main(argv: list[str]) -> int:
         >>> os.path.getsize(f"{d}/ep.gif") > 0
         True
     """
+    from maif.cli import is_help, print_help
     from maif.data.instances import load_instances
     from maif.envs.maif_env import MAiFEnv
 
+    if is_help(argv):
+        return print_help("render")
     args = _parse_overrides(list(argv))
     if args["instances"] is None:
         raise ValueError("maif render needs instances=DIR")

@@ -33,11 +33,40 @@ from maif.data.instances import load_instances
 from maif.evaluation.runner import evaluate_to_dir
 from maif.evaluation.solvers import available_solvers, make_solver
 
-__all__ = ["evaluate_main", "parse_overrides"]
+__all__ = ["HELP", "evaluate_main", "parse_overrides"]
 
 log = logging.getLogger(__name__)
 
 _TOP = {"solver", "instances", "out", "workers", "limit", "progress"}
+
+
+def HELP():  # noqa: N802 - the command's help, as maif.cli reads it
+    from maif.cli import REQUIRED, CommandHelp
+
+    return CommandHelp(
+        usage="evaluate solver=NAME instances=DIR out=DIR [solver.KEY=VALUE ...] [key=value ...]",
+        purpose="Run a registered solver on every instance of a set, validate each plan and "
+        "write the solution set (DESIGN §2: paths, success, makespan, runtime_s, metrics.csv, "
+        "summary.json). Values are YAML scalars (0.5 float, true bool, null None).",
+        keys=[
+            ("solver", REQUIRED, f"one of {', '.join(available_solvers())}"),
+            ("instances", REQUIRED, "instance set directory"),
+            ("out", REQUIRED, "solution set directory to write"),
+            ("workers", 1, "parallel worker processes"),
+            ("limit", None, "evaluate only the first N instances"),
+            ("progress", True, "show a progress bar"),
+            ("solver.time_limit_s", 300.0, "per-instance time limit (the paper's 5 minutes)"),
+            (
+                "solver.KEY",
+                "-",
+                "solver options: spp lam, swarm w, jsa epsilon, mfceq "
+                "checkpoint / preference; a wrong key names the accepted ones",
+            ),
+        ],
+        examples=[
+            "maif evaluate solver=spp solver.lam=0.5 instances=sets/32x32_m10 out=results/spp"
+        ],
+    )
 
 
 def parse_overrides(argv: list[str]) -> tuple[dict, dict]:
@@ -69,9 +98,10 @@ def parse_overrides(argv: list[str]) -> tuple[dict, dict]:
 
 def evaluate_main(argv: list[str]) -> int:
     """Entry point of ``maif evaluate``; returns the exit code (errors raise ``ValueError``)."""
-    if any(a in ("-h", "--help") for a in argv):
-        log.info(__doc__)
-        return 0
+    from maif.cli import is_help, print_help
+
+    if is_help(argv):
+        return print_help("evaluate")
     top, opts = parse_overrides(argv)
     missing = [k for k in ("solver", "instances", "out") if k not in top]
     if missing:

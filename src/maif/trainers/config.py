@@ -28,7 +28,10 @@ __all__ = [
     "ModelConfig",
     "OptimConfig",
     "TrainConfig",
+    "check_keys",
     "register_configs",
+    "schema_keys",
+    "unknown_keys",
 ]
 
 
@@ -194,3 +197,103 @@ def register_configs() -> None:
     from hydra.core.config_store import ConfigStore
 
     ConfigStore.instance().store(name="train_schema", node=TrainConfig)
+
+
+def _field_comments(cls) -> dict[str, str]:
+    """``field -> its trailing comment`` read from the dataclass source (one per field)."""
+    import inspect
+    import re
+
+    try:
+        source = inspect.getsource(cls)
+    except (OSError, TypeError):  # pragma: no cover - source not shipped
+        return {}
+    pattern = re.compile(r"^\s+(\w+):[^#\n]*(?:#\s*(.*))?$")
+    return {m[1]: (m[2] or "").strip() for m in map(pattern.match, source.splitlines()) if m}
+
+
+def schema_keys(cfg=None, prefix: str = "") -> list[tuple[str, object, str]]:
+    """Every leaf key of the train config as ``(dotted key, default, comment)``, in order.
+
+    A nested dataclass (a section such as ``optim``) is walked, a list of dataclasses
+    (``curriculum.levels``) is one key. New sections and fields are picked up automatically.
+
+    Example:
+        >>> [k for k, _, _ in schema_keys() if k.startswith("optim.")][:2]
+        ['optim.lr', 'optim.weight_decay']
+    """
+    import dataclasses
+
+    cfg = TrainConfig() if cfg is None else cfg
+    comments = _field_comments(type(cfg))
+    out: list[tuple[str, object, str]] = []
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(value):
+            out += schema_keys(value, f"{prefix}{f.name}.")
+        else:
+            out.append((prefix + f.name, value, comments.get(f.name, "")))
+    return out
+
+
+def _valid_keys() -> tuple[set[str], set[str]]:
+    leaves = {k for k, _, _ in schema_keys()}
+    sections = {k.rsplit(".", i)[0] for k in leaves for i in range(1, k.count(".") + 1)}
+    return leaves, sections
+
+
+def check_keys(keys, what: str = "config key") -> None:
+    """Raise ``ValueError`` for a key the train config does not have, naming the nearest one.
+
+    Keys may carry hydra's ``+`` / ``++`` / ``~`` prefixes (they do not make a key valid);
+    ``key.0.field`` below a list key and ``hydra.*`` keys are accepted.
+
+    Example:
+        >>> check_keys(["optim.lr", "curriculum.levels"])
+        >>> check_keys(["+optim.lrr"])
+        Traceback (most recent call last):
+        ...
+        ValueError: unknown config key 'optim.lrr' (did you mean optim.lr?); ...
+    """
+    import difflib
+
+    leaves, sections = _valid_keys()
+    for raw in keys:
+        key = raw.lstrip("+~")
+        parts = key.split(".")
+        if key in leaves or key in sections or parts[0] == "hydra" or key == "logger":
+            continue
+        if any(".".join(parts[:i]) in leaves for i in range(1, len(parts))):
+            continue  # an element of a list key, e.g. curriculum.levels.0.map_size
+        # the same field name in another section (lr -> optim.lr), else the closest spelling
+        near = [k for k in sorted(leaves) if k.endswith("." + parts[-1])]
+        near = near or difflib.get_close_matches(key, sorted(leaves | sections), n=1, cutoff=0.6)
+        hint = f" (did you mean {near[0]}?)" if near else ""
+        section = parts[0] if parts[0] in sections else None
+        if section:
+            known = f"keys of {section}: " + ", ".join(
+                k for k in sorted(leaves) if k.startswith(section + ".")
+            )
+        else:
+            known = "sections: " + ", ".join(sorted(s for s in sections if "." not in s))
+        raise ValueError(f"unknown {what} {key!r}{hint}; {known} (maif train --help lists all)")
+
+
+def unknown_keys(node, prefix: str = "") -> list[str]:
+    """Dotted keys of a composed config (a nested ``dict``) that the schema lacks.
+
+    Example:
+        >>> unknown_keys({"optim": {"lr": 0.1, "foo": 1}, "seed": 0})
+        ['optim.foo']
+    """
+    leaves, sections = _valid_keys()
+    out = []
+    for key, value in node.items():
+        name = f"{prefix}{key}"
+        if name in leaves:
+            continue
+        if name in sections and isinstance(value, dict):
+            out += unknown_keys(value, name + ".")
+        else:
+            out.append(name)
+    return out

@@ -289,8 +289,7 @@ class MFCEQTrainer:
                         bar.set_postfix(
                             success=f"{self.curriculum.success_rate:.2f}",
                             level=self.curriculum.level,
-                            fps=f"{self.last_stats['timers/frames_per_s']:.0f}",
-                        )
+                        )  # one rate on the bar: tqdm's own frames/s
                         if promoted or self._done():
                             break
                         t = time.perf_counter()
