@@ -95,7 +95,7 @@ def test_resume_after_interruption_continues_counters(tmp_path):
     cfg = _resume_config([f"resume={run}", levels, "optim.lr=0.01", "max_iterations=null"])
     assert [(lv.map_size, lv.num_agents) for lv in cfg.curriculum.levels] == [(12, 3), (16, 4)]
     assert cfg.optim.lr == 0.01 and cfg.max_iterations is None and cfg.experiment == "smoke"
-    with pytest.raises(ValueError, match="bad override"):
+    with pytest.raises(ValueError, match="unknown config key .optim.nope."):
         _resume_config([f"resume={run}", "optim.nope=1"])
 
 
