@@ -1,7 +1,9 @@
 """MFC-EQ built by hand from maif's modules: the loop MFCEQTrainer runs, then a greedy evaluation.
 
-    python examples/train_by_hand.py                 # 12x12 maps, 3 agents, f = 3 (~2-3 min)
+    python examples/train_by_hand.py                 # 12x12 maps, 3 agents, f = 3 (~5 min)
     python examples/train_by_hand.py --frames 4000   # a shorter run (the test's)
+
+benchmarks/README.md records what it reaches (greedy success 0.81 at 12000 frames).
 
 Success means the episode ended with ``("next", "terminated")`` (every agent on its goal), not
 by truncation at ``max_steps``; the last line is the greedy success on fresh instances.
@@ -32,7 +34,7 @@ from maif.objectives import EnvelopeMeanFieldLoss, HomotopySchedule
 from maif.trainers import greedy_rollout
 
 p = argparse.ArgumentParser()
-p.add_argument("--frames", type=int, default=24_000, help="env steps (of the whole batch)")
+p.add_argument("--frames", type=int, default=12_000, help="env steps (of the whole batch)")
 p.add_argument("--warmup", type=int, default=512, help="transitions before the first update")
 p.add_argument("--eval-episodes", type=int, default=64, help="fresh instances for the final eval")
 p.add_argument("--seed", type=int, default=0)
@@ -62,10 +64,10 @@ policy = make_mfq_policy(
     annealing_num_steps=args.frames // 2,
 )  # fmt: skip
 loss = EnvelopeMeanFieldLoss(value_net, num_preferences=4)
-loss.make_value_estimator(gamma=0.95)
-target = SoftUpdate(loss, tau=0.005)
+loss.make_value_estimator(gamma=0.9)
+target = SoftUpdate(loss, tau=0.01)
 homotopy = HomotopySchedule(loss, num_steps=args.frames // 8)
-optim = torch.optim.Adam(loss.value_network_params.values(True, True), lr=3e-4)
+optim = torch.optim.Adam(loss.value_network_params.values(True, True), lr=1e-3)
 
 collector = Collector(
     env,
@@ -88,7 +90,7 @@ for i, batch in enumerate(collector):
     policy.module[-1].step(batch.numel())  # anneal epsilon
     if len(buffer) < args.warmup:
         continue
-    for _ in range(8):
+    for _ in range(16):
         out = loss(buffer.sample())
         (out["loss_a"] + out["loss_b"]).backward()
         torch.nn.utils.clip_grad_norm_(loss.value_network_params.values(True, True), 10.0)
@@ -110,12 +112,6 @@ collector.shutdown()
 test_set = InstanceGenerator(L, F, M, seed=args.seed + 12_345).sample_set(args.eval_episodes)
 value_net.eval()
 result = greedy_rollout(value_net, test_set, lam=0.5, max_steps=T)
-for beta in (50.0,):
-    r2 = greedy_rollout(value_net, test_set, lam=0.5, max_steps=T, beta=beta)
-    logging.info("boltzmann beta %g success %.2f", beta, r2["success"].float().mean().item())
-for lam in (0.9, 0.1):
-    r2 = greedy_rollout(value_net, test_set, lam=lam, max_steps=T)
-    logging.info("greedy lam %g success %.2f", lam, r2["success"].float().mean().item())
 ok = result["success"]
 makespan = result["makespan"][ok].float().mean().item() if ok.any() else float("nan")
 logging.info(

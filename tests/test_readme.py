@@ -1,12 +1,13 @@
 """Every command of README.md runs as written, in order, on a fresh directory (issue 11 item 14).
 
 Every fenced ``bash`` and ``python`` block of the README is extracted and run in order in one
-temporary directory: bash lines as commands (``maif`` runs this checkout's code through
-``python -m maif.cli``, ``python3`` is this interpreter), python blocks as scripts. Sizes are
-shrunk so the test stays small: ``maif generate`` writes at most ``SMALL_NUM`` instances (its
-instance ``i`` depends only on ``(seed, i)``, so the README's sets are prefixes of what it
-writes). Long commands are listed in ``SKIP`` with the reason; the test fails when a skipped
-command is no longer in the README, or when any other command exits non-zero or raises.
+temporary directory: bash lines as commands (``maif`` runs this checkout's code through ``python
+-m maif.cli``, ``python3`` is this interpreter), python blocks as scripts. Sizes are shrunk so
+the test stays small: ``maif generate`` writes at most ``SMALL_NUM`` instances (its instance
+``i`` depends only on ``(seed, i)``, so the README's sets are prefixes of what it writes) and
+``maif render`` draws at most ``SMALL_STEPS`` steps. Long commands are listed in ``SKIP`` with
+the reason; the test fails when a skipped command is no longer in the README, or when any other
+command exits non-zero or raises.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import re
 import shlex
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -23,6 +25,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 SMALL_NUM = 4
+SMALL_STEPS = 24
 
 #: command prefix -> why the README test does not run it
 SKIP = {
@@ -57,6 +60,8 @@ def _skip_reason(command: str) -> str | None:
 def _shrink(words: list[str]) -> list[str]:
     if words[:2] == ["maif", "generate"]:
         return [f"num={min(int(w[4:]), SMALL_NUM)}" if w.startswith("num=") else w for w in words]
+    if words[:2] == ["maif", "render"] and not any(w.startswith("max_steps=") for w in words):
+        return [*words, f"max_steps={SMALL_STEPS}"]
     return words
 
 
@@ -97,6 +102,7 @@ def test_every_readme_block_runs_in_order(tmp_path):
         else:
             steps = [(c, _argv(c)) for c in bash_commands(body) if _skip_reason(c) is None]
         for what, argv in steps:
+            start = time.perf_counter()
             out = subprocess.run(
                 argv, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900
             )
@@ -105,4 +111,5 @@ def test_every_readme_block_runs_in_order(tmp_path):
                 f"{body if lang == 'python' else ''}\n{out.stderr[-3000:]}"
             )
             ran.append(what)
+            print(f"{time.perf_counter() - start:6.1f} s  {what}")  # shown with pytest -s
     assert len(ran) >= 10, ran

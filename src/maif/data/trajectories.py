@@ -1,8 +1,9 @@
 """Transition datasets: what a trainer collects, written as TensorDict memmap shards.
 
 A dataset directory holds ``shard_000000/``, ``shard_000001/``, ... each a TensorDict memmap
-of transitions ``[n]`` with the keys of ``MAiFEnv`` (``("agents", "observation")``, ...,
-``("next", "agents", "reward")``, ``"preference"``). Shards are written whole and renamed into
+of transitions ``[n]``; the trainer writes the keys its loss reads (``loss.in_keys``:
+``("agents", "observation")``, ..., ``("next", "agents", "reward")``, ``"preference"``) plus
+``("next", "truncated")``. Shards are written whole and renamed into
 place, so a crash never leaves half a shard; :func:`load_transitions` concatenates them and
 :func:`prefill_buffer` extends a replay buffer with them.
 
