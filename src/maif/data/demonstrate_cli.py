@@ -42,7 +42,6 @@ Example:
 from __future__ import annotations
 
 import logging
-import sys
 
 import yaml
 
@@ -54,7 +53,7 @@ from maif.data.demonstrations import (
     parse_solver_specs,
 )
 
-__all__ = ["demonstrate_main", "parse_arguments"]
+__all__ = ["HELP", "demonstrate_main", "parse_arguments"]
 
 log = logging.getLogger(__name__)
 
@@ -75,6 +74,45 @@ _TOP = {
     "batch_size",
     "progress",
 }
+
+
+def HELP():  # noqa: N802 - the command's help, as maif.cli reads it
+    from maif.cli import REQUIRED, CommandHelp
+
+    return CommandHelp(
+        usage="demonstrate instances=DIR out=DIR [solutions=DIR,...] [solvers=SPEC,...] "
+        "[key=value ...]",
+        purpose="Replay solver plans through MAiFEnv into a demonstration set (DESIGN §2): "
+        "TensorDict shards holding the trainer's transition keys plus 'preference' and 'demo'. "
+        "For each instance and preference lam the plan with the largest omega^T G is the "
+        "demonstration; demos.json records the sources, the rule and who won.",
+        keys=[
+            ("instances", REQUIRED, "instance set directory"),
+            ("out", REQUIRED, "dataset directory to write"),
+            ("solutions", None, "solution sets of maif evaluate (comma-separated)"),
+            ("solvers", None, "solvers to run: NAME or NAME(KEY=VALUE,...), comma-separated"),
+            ("solver.KEY", "-", "an option given to every solver of solvers="),
+            ("experiment", None, "take fov / max_steps / gamma / keys from a training preset"),
+            ("fov", 9, "field of view of the replay env"),
+            ("max_steps", 256, "step limit (longer plans are not candidates)"),
+            ("gamma", 0.95, "discount of the returns that label the plans"),
+            ("preferences", "[0.0,0.1,...,1.0]", "the lam grid of the labels"),
+            ("copies", "each", "each: a plan once per preference it wins; once: once"),
+            ("workers", 1, "processes for per-instance solvers"),
+            ("limit", None, "only the first N instances"),
+            ("batch_size", 32, "instances replayed together"),
+            ("progress", True, "show a progress bar"),
+            ("overwrite", False, "replace a non-empty out (atomically, once complete)"),
+        ],
+        examples=[
+            "maif demonstrate instances=sets/32x32_m10 out=demos/32x32_m10 "
+            'solvers="swarm(w=1.0),spp(lam=0.5)" workers=2 experiment=default'
+        ],
+        notes="At least one of solutions= / solvers= is needed; all sources must be of the "
+        "same instance set.",
+    )
+
+
 _RAW = {"solutions", "solvers", "instances", "out", "experiment", "copies"}  # kept as strings
 
 
@@ -119,9 +157,10 @@ def _list(raw: str) -> list[str]:
 
 def demonstrate_main(argv: list[str]) -> int:
     """Entry point of ``maif demonstrate``; returns the exit code (errors raise ``ValueError``)."""
-    if any(a in ("-h", "--help") for a in argv):
-        sys.stdout.write(__doc__.split("Example:")[0])
-        return 0
+    from maif.cli import is_help, print_help
+
+    if is_help(argv):
+        return print_help("demonstrate")
     top, shared = parse_arguments(argv)
     missing = [k for k in ("instances", "out") if k not in top]
     if missing or not ({"solutions", "solvers"} & set(top)):

@@ -40,6 +40,7 @@ from tensordict import TensorDictBase
 from maif.metrics import formation_deviation, goals_at
 
 __all__ = [
+    "HELP",
     "CAPTION_HEIGHT",
     "POLICIES",
     "agent_colors",
@@ -257,19 +258,25 @@ def rollout_frames(
 
 
 def replay_frames(
-    instance: TensorDictBase, paths: torch.Tensor, cell: int = 16
+    instance: TensorDictBase,
+    paths: torch.Tensor,
+    cell: int = 16,
+    makespan: int | None = None,
 ) -> list[np.ndarray]:
-    """Draw the joint paths ``[M, T+1, 2]`` of one solved instance (DESIGN §2).
+    """Draw the joint paths ``[M, T+1, 2]`` of one solved instance (DESIGN §2), ``t = 0..T_end``.
 
-    The goals switch at ``switch_step`` for dynamic instances.
+    Solution sets pad every path to the set's longest one by repeating its last cell, so the
+    replay stops at the instance's own end: ``makespan`` when given (a solved instance's
+    ``makespan`` column), else the last step at which any agent moves. The goals switch at
+    ``switch_step`` for dynamic instances (a switch after the last move is still shown).
 
     Example:
         >>> import torch
         >>> from maif.data import make_instance_set
         >>> from maif.envs.grid import parse_map
         >>> inst = make_instance_set(**parse_map("a.A"))[0]
-        >>> paths = torch.tensor([[[0, 0], [0, 1], [0, 2]]])
-        >>> len(replay_frames(inst, paths, cell=4))
+        >>> paths = torch.tensor([[[0, 0], [0, 1], [0, 2], [0, 2], [0, 2]]])  # padded to T = 4
+        >>> len(replay_frames(inst, paths, cell=4))  # makespan 2: t = 0, 1, 2
         3
     """
     grid = instance["grid"]
@@ -278,28 +285,91 @@ def replay_frames(
         raise ValueError(
             f"paths must be [M={M}, T+1, 2] for this instance, got {list(paths.shape)}"
         )
-    t = torch.arange(paths.shape[1])
+    T = paths.shape[1] - 1
     sw = instance.get("goals_switch", None)
     step = instance.get("switch_step", None)
-    goals = goals_at(t, instance["goals"], sw, step)  # [T+1, M, 2]
-    pos = paths.transpose(0, 1)
+    if makespan is None:
+        moved = (paths[:, 1:] != paths[:, :-1]).any(-1).any(0).nonzero()
+        end = int(moved[-1]) + 1 if moved.numel() else 0
+        if sw is not None and step is not None:
+            end = max(end, min(int(step), T))
+    else:
+        end = int(makespan)
+        if not 0 <= end <= T:
+            raise ValueError(f"makespan {end} outside the paths' 0..{T} steps")
+    t = torch.arange(end + 1)
+    goals = goals_at(t, instance["goals"], sw, step)  # [T_end+1, M, 2]
+    pos = paths[:, : end + 1].transpose(0, 1)
     F = formation_deviation(pos, goals)
     return [
         render_frame(grid, pos[k], goals[k], float(F[k]), cell=cell, step=k) for k in range(len(t))
     ]
 
 
-def write_gif(frames: list[np.ndarray], out: str | Path, fps: float = 8) -> Path:
-    """Write frames as a looping GIF with imageio; returns the path."""
+def write_gif(
+    frames: list[np.ndarray], out: str | Path, fps: float = 8, hold_s: float = 1.0
+) -> Path:
+    """Write frames as a looping GIF at ``fps`` frames per second; returns the path.
+
+    The last frame is held for ``hold_s`` seconds (at least one frame time) so a viewer sees
+    the final state before the loop restarts. imageio >= 2.28 reads ``duration`` in
+    milliseconds per frame (GIF stores it in hundredths of a second); Pillow merges identical
+    consecutive frames into one longer frame.
+
+    Example:
+        >>> import tempfile, numpy as np
+        >>> from PIL import Image
+        >>> frames = [np.full((4, 4, 3), 80 * k, np.uint8) for k in range(3)]
+        >>> with tempfile.TemporaryDirectory() as d:
+        ...     path = write_gif(frames, d + "/a.gif", fps=5)
+        ...     with Image.open(path) as im:
+        ...         im.n_frames, im.info["duration"]
+        (3, 200)
+    """
     import imageio.v2 as imageio
 
     if not frames:
         raise ValueError("no frames to write")
+    if not fps > 0:
+        raise ValueError(f"fps must be > 0, got {fps}")
+    if not hold_s >= 0:
+        raise ValueError(f"hold_s must be >= 0, got {hold_s}")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    imageio.mimsave(out, frames, duration=1.0 / float(fps), loop=0)
+    frame_ms = 1000.0 / float(fps)
+    durations = [frame_ms] * (len(frames) - 1) + [max(frame_ms, 1000.0 * hold_s)]
+    # Pillow takes a per-frame list only for several frames
+    imageio.mimsave(out, frames, duration=durations if len(frames) > 1 else durations[0], loop=0)
     return out
 
+
+def _render_help():
+    from maif.cli import REQUIRED, CommandHelp
+
+    meaning = {
+        "instances": "instance set directory",
+        "index": "which instance",
+        "solver": f"policy to roll out: {', '.join(sorted(POLICIES))}",
+        "solutions": "replay this solution set's paths instead (any solver, maif evaluate)",
+        "out": "the GIF to write",
+        "max_steps": "rollout step limit",
+        "seed": "seed of the random policy",
+        "fps": "frames per second (the last frame is held 1 s)",
+        "cell": "pixels per grid cell",
+    }
+    return CommandHelp(
+        usage="render instances=DIR [index=0] [solver=random | solutions=DIR] [out=episode.gif]",
+        purpose="Write a GIF of one episode of instance `index`: a rollout of a policy, or the "
+        "replay of a solution set's paths up to the instance's makespan.",
+        keys=[
+            (k, REQUIRED if k == "instances" else v, meaning[k]) for k, v in _RENDER_KEYS.items()
+        ],
+        examples=["maif render instances=sets/32x32_m10 index=0 solver=random out=episode.gif"],
+    )
+
+
+#: what ``maif render --help`` prints.
+HELP = _render_help
 
 _RENDER_KEYS = {
     "instances": None,
@@ -352,16 +422,20 @@ def render_main(argv: list[str]) -> int:
         >>> import tempfile, os
         >>> from maif.data import save_instances
         >>> from maif.envs import InstanceGenerator
-        >>> d = tempfile.mkdtemp()
+        >>> tmp = tempfile.TemporaryDirectory()  # removed with the test
+        >>> d = tmp.name
         >>> _ = save_instances(InstanceGenerator(8, 3, 2, seed=0).sample(2), d + "/inst")
         >>> render_main([f"instances={d}/inst", "index=1", f"out={d}/ep.gif", "max_steps=4"])
         0
         >>> os.path.getsize(f"{d}/ep.gif") > 0
         True
     """
+    from maif.cli import is_help, print_help
     from maif.data.instances import load_instances
     from maif.envs.maif_env import MAiFEnv
 
+    if is_help(argv):
+        return print_help("render")
     args = _parse_overrides(list(argv))
     if args["instances"] is None:
         raise ValueError("maif render needs instances=DIR")
@@ -392,7 +466,12 @@ def render_main(argv: list[str]) -> int:
             raise ValueError(
                 f"index {index} out of range: {str(sol_dir)!r} holds {solutions.shape[0]} solutions"
             )
-        frames = replay_frames(instances[index], solutions["paths"][index].clone(), cell=cell)
+        makespan = None
+        if solutions.get("success", None) is not None and bool(solutions["success"][index]):
+            makespan = int(solutions["makespan"][index])
+        frames = replay_frames(
+            instances[index], solutions["paths"][index].clone(), cell=cell, makespan=makespan
+        )
         what = f"solutions {str(sol_dir)!r}"
     else:
         name = args["solver"]

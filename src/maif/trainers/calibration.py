@@ -33,9 +33,7 @@ Example:
 
 from __future__ import annotations
 
-import inspect
 import logging
-import sys
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -50,6 +48,8 @@ __all__ = [
     "analytic_network_preference",
     "calibrate_preferences",
     "calibrate_main",
+    "calibration_of",
+    "HELP",
 ]
 
 log = logging.getLogger(__name__)
@@ -265,6 +265,30 @@ def calibration_of(state: dict) -> PreferenceCalibration | None:
     return None if data is None else PreferenceCalibration.from_dict(data)
 
 
+def HELP():  # noqa: N802 - the command's help, as maif.cli reads it
+    from maif.cli import REQUIRED, CommandHelp
+
+    return CommandHelp(
+        usage="calibrate checkpoint=IN instances=DIR out=OUT.pt [key=value ...]",
+        purpose="Run a checkpoint's policy on a validation set at a grid of network preferences "
+        "and write a copy of the checkpoint that carries the table (success, makespan, F_avg per "
+        "preference); maif evaluate solver=mfceq solver.mix_lambda=MU then runs the preference "
+        "that minimises MIX(MU) among the most successful ones. The input is never modified.",
+        keys=[
+            ("checkpoint", REQUIRED, "a maif train checkpoint or run directory"),
+            ("instances", REQUIRED, "the validation instance set (keep it apart from test sets)"),
+            ("out", REQUIRED, "the calibrated checkpoint to write"),
+            ("preferences", "[0.0,0.05,...,1.0]", "network preferences to evaluate"),
+            ("beta", 50, "Boltzmann inverse temperature of the execution (null: greedy)"),
+            ("seed", 0, "seed of the Boltzmann sampling"),
+            ("overwrite", False, "replace an existing out"),
+        ],
+        examples=[
+            "maif calibrate checkpoint=runs/smoke instances=sets/val out=runs/smoke/calibrated.pt"
+        ],
+    )
+
+
 def _parse(argv: Sequence[str]) -> dict[str, str]:
     out = {}
     for arg in argv:
@@ -280,13 +304,13 @@ def calibrate_main(argv: Sequence[str]) -> int:
     [beta=50|null] [seed=0] [overwrite=true]``: measure a preference table on a validation
     set and write a copy of the checkpoint that carries it (``solver.mix_lambda`` then uses it).
     """
+    from maif.cli import is_help, print_help
     from maif.data import load_instances
     from maif.trainers.checkpoint import read_checkpoint, resolve_checkpoint, write_checkpoint
     from maif.trainers.solver import load_policy_network
 
-    if any(a in ("-h", "--help") for a in argv):
-        sys.stdout.write(inspect.cleandoc(calibrate_main.__doc__) + "\n")
-        return 0
+    if is_help(argv):
+        return print_help("calibrate")
     opts = _parse(argv)
     known = {"checkpoint", "instances", "out", "preferences", "beta", "seed", "overwrite"}
     unknown = sorted(set(opts) - known)

@@ -39,7 +39,7 @@ from maif.trainers.checkpoint import (
 )
 from maif.trainers.config import TrainConfig
 from maif.trainers.curriculum import Curriculum
-from maif.trainers.loggers import make_logger
+from maif.trainers.loggers import finish_logger, make_logger
 from maif.trainers.solver import greedy_rollout
 
 __all__ = ["MFCEQTrainer", "HOOK_EVENTS"]
@@ -65,7 +65,8 @@ class MFCEQTrainer:
     Example:
         >>> import tempfile
         >>> from maif.trainers import MFCEQTrainer, load_config
-        >>> cfg = load_config(["experiment=smoke", f"out_dir={tempfile.mkdtemp()}",
+        >>> tmp = tempfile.TemporaryDirectory()  # removed with the test
+        >>> cfg = load_config(["experiment=smoke", f"out_dir={tmp.name}",
         ...                    "collector.total_frames=64", "progress=false", "eval.every=0"])
         >>> trainer = MFCEQTrainer(cfg)
         >>> trainer.train().frames
@@ -298,8 +299,7 @@ class MFCEQTrainer:
                         bar.set_postfix(
                             success=f"{self.curriculum.success_rate:.2f}",
                             level=self.curriculum.level,
-                            fps=f"{self.last_stats['timers/frames_per_s']:.0f}",
-                        )
+                        )  # one rate on the bar: tqdm's own frames/s
                         if promoted or self._done():
                             break
                         t = time.perf_counter()
@@ -307,9 +307,13 @@ class MFCEQTrainer:
                         break  # the collector ran out of frames
                 finally:
                     collector.shutdown()
+        except BaseException:
+            finish_logger(self.logger, exit_code=1)  # a failed run is closed, not abandoned
+            raise
         finally:
             bar.close()
         self.save()
+        finish_logger(self.logger)
         return self
 
     # ------------------------------------------------------------------ evaluation
