@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from maif.objectives.demonstration import DemonstrationMarginLoss
 from maif.objectives.envelope import EnvelopeMeanFieldLoss
 from maif.objectives.preferences import FixedPreferenceSampler, UniformSimplexSampler
 from maif.objectives.reduction import TeamMean, TeamSum
@@ -15,6 +16,7 @@ from maif.objectives.schedules import (
 )
 
 __all__ = [
+    "DemonstrationMarginLoss",
     "EnvelopeMeanFieldLoss",
     "FixedPreferenceSampler",
     "TeamMean",
