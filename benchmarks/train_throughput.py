@@ -23,7 +23,9 @@ def collect_rate(cfg, num_collectors: int, frames: int) -> float:
     value = builders.make_value_network(cfg.model, cfg.env.fov)
     policy = builders.make_policy(value, cfg.exploration)
     map_size, agents = cfg.curriculum.levels[0].map_size, cfg.curriculum.levels[0].num_agents
-    col = builders.make_collector(cfg.env, cfg.collector, policy, map_size, agents, 0, -1)
+    col = builders.make_collector(
+        cfg.env, cfg.collector, policy, map_size, agents, 0, -1, gamma=cfg.loss.gamma
+    )
     it = iter(col)
     next(it)  # warm-up: worker start, first resets
     n, t = 0, time.perf_counter()
@@ -41,7 +43,7 @@ def update_rate(cfg, updates: int) -> tuple[float, int]:
     opt = builders.make_optimizer(loss, cfg.optim)
     target = builders.make_target_updater(loss, cfg.loss)
     lv = cfg.curriculum.levels[0]
-    env = builders.make_env(cfg.env, lv.map_size, lv.num_agents, 0)
+    env = builders.make_env(cfg.env, lv.map_size, lv.num_agents, 0, gamma=cfg.loss.gamma)
     data = env.rollout(
         max(4, cfg.buffer.batch_size // cfg.env.num_envs + 1), policy, break_when_any_done=False
     )

@@ -5,7 +5,7 @@
 #   follow the shortest-path channels in one fixed order, so exploring teams reach their goals
 #   in formation from the first episode (Boltzmann on near-equal Q-values is a random walk that
 #   never reaches a goal 40+ cells away on 2 cores' budget);
-# - env.shaping=1.0: a progress bonus on the path objective (ShortestPathShaping), which turns
+# - env.shaping=1.0: a progress bonus on the path objective (ProgressBonus), which turns
 #   the sparse "on the goal" signal into a dense one; with 0.2 the greedy team stays in the
 #   "everyone waits" equilibrium (a lone mover breaks the formation; see benchmarks/README.md);
 # - eps_end=0.1: some exploration to the end, so stalled teams keep producing moves.
@@ -18,6 +18,7 @@ env:
   formation_size: 9
   num_envs: 16
   shaping: 1.0
+  shaping_kind: progress  # the undiscounted ProgressBonus that trained the shipped model
 curriculum:
   levels:
     - {map_size: 30, num_agents: 5}

@@ -259,7 +259,7 @@ def test_shaping_and_guided_exploration_in_the_trainer(tmp_path):
         "collector.total_frames=128",
         "eval.every=0",
     )
-    env = make_env(cfg.env, 12, 3, seed=0)
+    env = make_env(cfg.env, 12, 3, seed=0, gamma=cfg.loss.gamma)
     assert isinstance(env.transform[-1], ShortestPathShaping) and env.transform[-1].kappa == 0.1
     trainer = MFCEQTrainer(cfg).train()
     assert isinstance(trainer.policy.module[-1], EpsilonGreedy)

@@ -9,7 +9,12 @@ from maif.envs.grid import instances_from_maps, parse_actions, parse_map, render
 from maif.envs.gym_view import MAiFGymEnv, register_envs  # importing registers maif/MAiF-v0
 from maif.envs.maif_env import MAiFEnv
 from maif.envs.render import render_env, render_frame, rollout_frames
-from maif.envs.transforms import PreferenceTransform, ShortestPathShaping
+from maif.envs.transforms import (
+    PreferenceTransform,
+    ProgressBonus,
+    ShortestPathShaping,
+    find_shaping,
+)
 
 __all__ = [
     "ACTION_DELTAS",
@@ -17,9 +22,11 @@ __all__ = [
     "MAiFEnv",
     "MAiFGymEnv",
     "PreferenceTransform",
+    "ProgressBonus",
     "ShortestPathShaping",
     "direction_maps",
     "distance_maps",
+    "find_shaping",
     "instances_from_maps",
     "parse_actions",
     "parse_map",

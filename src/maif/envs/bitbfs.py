@@ -24,6 +24,7 @@ import torch
 __all__ = [
     "WORD_BITS",
     "direction_bits",
+    "direction_bits_and_distance",
     "direction_planes",
     "pack",
     "reachable",
@@ -110,7 +111,9 @@ def _sources(shape, sources: torch.Tensor, W: int) -> torch.Tensor:
     return frontier
 
 
-def _bfs(grid: torch.Tensor, sources: torch.Tensor, directions: bool):
+def _bfs(grid: torch.Tensor, sources: torch.Tensor, directions: bool, distances=None):
+    # ``distances``: a list that receives the binary digits of the BFS layer as bit planes
+    # (plane k holds bit k of every cell's distance), so distance maps cost a few ors per layer
     B, H, W = grid.shape
     M = sources.shape[1]
     free = pack(~grid)[:, None]  # [B, 1, H, nw]
@@ -133,6 +136,12 @@ def _bfs(grid: torch.Tensor, sources: torch.Tensor, directions: bool):
             # a cell reached now lowers its distance by moving to a last-layer neighbour
             for plane, nb in zip(planes, shifted, strict=True):
                 plane |= new & nb
+        if distances is not None:
+            while len(distances) < layer.bit_length():
+                distances.append(torch.zeros_like(frontier))
+            for k in range(layer.bit_length()):
+                if (layer >> k) & 1:
+                    distances[k] |= new
         visited |= new
         frontier = new
     return visited, planes
@@ -162,6 +171,33 @@ def direction_bits(grid: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
     for k in (1, 2, 3):
         out |= unpack(planes[k], W) << k
     return out
+
+
+def direction_bits_and_distance(
+    grid: torch.Tensor, goals: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`direction_bits` and the distance maps of the same BFS.
+
+    Returns:
+        ``(bits uint8 [B, M, H, W], distance int32 [B, M, H, W])``; the distance is that of
+        :func:`maif.envs.bfs.distance_maps` (``-1`` on obstacles and unreachable cells).
+
+    Example:
+        >>> grid = torch.zeros(1, 2, 3, dtype=torch.bool); grid[0, 0, 1] = True
+        >>> direction_bits_and_distance(grid, torch.tensor([[[0, 2]]]))[1][0, 0].tolist()
+        [[4, -1, 0], [3, 2, 1]]
+    """
+    W = grid.shape[-1]
+    digits: list[torch.Tensor] = []
+    visited, planes = _bfs(grid, goals, directions=True, distances=digits)
+    bits = unpack(planes[0], W)
+    for k in (1, 2, 3):
+        bits |= unpack(planes[k], W) << k
+    dist = torch.zeros(bits.shape, dtype=torch.int32, device=grid.device)
+    for k, plane in enumerate(digits):
+        dist |= unpack(plane, W).to(torch.int32) << k
+    dist.masked_fill_(unpack(visited, W) == 0, -1)
+    return bits, dist
 
 
 def reachable(grid: torch.Tensor, sources: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:

@@ -33,7 +33,7 @@ from maif.envs.observation import (
     mean_actions,
     occupancy,
     offsets,
-    static_layers,
+    static_layers_and_distance,
 )
 from maif.metrics import formation_shares
 
@@ -158,6 +158,7 @@ class MAiFEnv(EnvBase):
                 mean_action=Bounded(0.0, 1.0, (*bm, 5), dtype=torch.float32, device=dev),
                 position=Unbounded((*bm, 2), dtype=torch.int64, device=dev),
                 goal=Unbounded((*bm, 2), dtype=torch.int64, device=dev),
+                goal_distance=Unbounded((*bm, 1), dtype=torch.float32, device=dev),
                 shape=bm,
                 device=dev,
             ),
@@ -205,6 +206,8 @@ class MAiFEnv(EnvBase):
         #: actions of the last step, -1 after a reset (no mean action yet)
         self._last_action = torch.full((B, M), -1, dtype=torch.int64, device=dev)
         self._goal_offsets = torch.zeros(B, M, M, 2, dtype=torch.float32, device=dev)
+        #: BFS distance maps to the current goals, from the BFS of the direction channels
+        self._distance = torch.zeros(B, M, self.H, self.W, dtype=torch.int32, device=dev)
         #: index of the instance each env plays (instance-set mode; -1 when sampled)
         self.instance_index = torch.full((B,), -1, dtype=torch.int64, device=dev)
 
@@ -253,7 +256,9 @@ class MAiFEnv(EnvBase):
             self.switch_step[envs] = _NO_SWITCH
         self.step_count[envs] = 0
         self._last_action[envs] = -1
-        self._static[envs] = static_layers(inst["grid"], inst["goals"], p)
+        self._static[envs], self._distance[envs] = static_layers_and_distance(
+            inst["grid"], inst["goals"], p
+        )
         self._goal_offsets[envs] = offsets(inst["goals"])
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
@@ -367,7 +372,9 @@ class MAiFEnv(EnvBase):
             return
         self.goal = self.goal.clone()  # copy on write, as in _load
         self.goal[now] = self.goals_switch[now]
-        self._static[now] = static_layers(self.grid[now], self.goal[now], self._pad)
+        self._static[now], self._distance[now] = static_layers_and_distance(
+            self.grid[now], self.goal[now], self._pad
+        )
         self._goal_offsets[now] = offsets(self.goal[now])
 
     # ------------------------------------------------------------------ observation
@@ -505,6 +512,8 @@ class MAiFEnv(EnvBase):
             acted = (self._last_action >= 0)[..., None]
             onehot = torch.nn.functional.one_hot(self._last_action.clamp(min=0), 5) * acted
             mean = mean_actions(pos_offsets, onehot.to(torch.float32), self.fov)
+        cell = (self.position[..., 0] * self.W + self.position[..., 1]).unsqueeze(-1)
+        goal_distance = self._distance.view(B, M, -1).gather(2, cell).to(torch.float32)
         # every entry is built here with its spec's shape: skip TensorDict's per-key checks
         group = TensorDict._new_unsafe(
             {
@@ -513,6 +522,7 @@ class MAiFEnv(EnvBase):
                 "mean_action": mean,
                 "position": self.position,  # never written in place (copy on write)
                 "goal": self.goal,
+                "goal_distance": goal_distance,  # [B, M, 1] to the current goal
                 **(agents or {}),
             },
             batch_size=torch.Size([B, M]),

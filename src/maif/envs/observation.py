@@ -18,11 +18,12 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from maif.envs.bitbfs import direction_bits
+from maif.envs.bitbfs import direction_bits, direction_bits_and_distance
 
 __all__ = [
     "NUM_CHANNELS",
     "static_layers",
+    "static_layers_and_distance",
     "occupancy",
     "field_of_view",
     "relative_positions",
@@ -49,6 +50,16 @@ def static_layers(grid: torch.Tensor, goals: torch.Tensor, pad: int) -> torch.Te
     bits = direction_bits(grid, goals)
     bits |= (grid.to(torch.uint8) << _OBSTACLE_BIT)[:, None]
     return F.pad(bits, (pad, pad, pad, pad), value=1 << _OBSTACLE_BIT)
+
+
+def static_layers_and_distance(
+    grid: torch.Tensor, goals: torch.Tensor, pad: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`static_layers` and, from the same BFS, the goal distance maps ``int32
+    [B, M, H, W]`` (unpadded; ``-1`` on obstacles and cells that cannot reach the goal)."""
+    bits, dist = direction_bits_and_distance(grid, goals)
+    bits |= (grid.to(torch.uint8) << _OBSTACLE_BIT)[:, None]
+    return F.pad(bits, (pad, pad, pad, pad), value=1 << _OBSTACLE_BIT), dist
 
 
 def occupancy(pos: torch.Tensor, shape: tuple[int, int], pad: int) -> torch.Tensor:

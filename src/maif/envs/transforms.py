@@ -1,5 +1,8 @@
 """TorchRL transforms for MAiF: the preference ``omega = (lam, 1 - lam)`` and path shaping.
 
+:class:`ShortestPathShaping` is the exact potential-based shaping of DESIGN §1;
+:class:`ProgressBonus` is the older undiscounted bonus that trained the shipped model.
+
 Example:
     >>> from torchrl.envs import TransformedEnv
     >>> from maif.envs import InstanceGenerator, MAiFEnv, PreferenceTransform
@@ -20,7 +23,7 @@ from torchrl.envs import Transform
 
 from maif.envs.dynamics import ACTION_DELTAS
 
-__all__ = ["PreferenceTransform", "ShortestPathShaping"]
+__all__ = ["PreferenceTransform", "ProgressBonus", "ShortestPathShaping", "find_shaping"]
 
 
 class PreferenceTransform(Transform):
@@ -80,7 +83,108 @@ class PreferenceTransform(Transform):
 
 
 class ShortestPathShaping(Transform):
-    """Adds ``kappa * (d_t - d_{t+1})`` to each agent's path objective (training only).
+    """Exact potential-based path shaping: ``c' = c + kappa * (d_t - gamma * d_{t+1})``.
+
+    ``d`` is ``("agents", "goal_distance")``, the BFS distance from each agent's cell to its
+    *current* goal that ``MAiFEnv`` writes (DESIGN §1, §3), with ``d_{t+1} = 0`` on the
+    terminating step. This is Ng, Harada & Russell's (1999) shaping with the potential
+    ``Phi = -kappa * d`` (a function of the state, including the goals after a formation
+    switch), so the optimal policy of every preference is unchanged, provided ``gamma`` is the
+    learner's discount (the trainer checks that ``gamma`` equals ``loss.gamma``). Along any
+    episode of ``T`` steps the shaped discounted return of agent ``j`` differs from the
+    unshaped one by ``kappa * (d^j_0 - gamma^T d^j_T)`` (``d_T = 0`` when it terminated). It
+    leaves the formation objective alone, and the env's metrics are unaffected. Training only.
+
+    Args:
+        kappa: reward per unit of potential (>= 0).
+
+    Keyword Args:
+        gamma: the learner's discount, in ``(0, 1]`` (required: a wrong one breaks the
+            invariance).
+        objective: index of the path objective in the reward vector.
+        reward_key, distance_key: ``MAiFEnv``'s group keys.
+        terminated_key: the root ``[*B, 1]`` flag under ``"next"``.
+
+    Example:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from maif.envs import MAiFEnv, instances_from_maps, parse_actions
+        >>> env = MAiFEnv(instances=instances_from_maps("a..A"), batch_size=[1])
+        >>> env = TransformedEnv(env, ShortestPathShaping(1.0, gamma=0.5))
+        >>> td = env.reset()
+        >>> td["agents", "goal_distance"].tolist()
+        [[[3.0]]]
+        >>> td["agents", "action"] = parse_actions("R")
+        >>> c = env.step(td)["next", "agents", "reward"][0, 0, 0].item()
+        >>> round(c, 4)  # -0.075 + 1.0 * (3 - 0.5 * 2)
+        1.925
+    """
+
+    def __init__(
+        self,
+        kappa: float,
+        *,
+        gamma: float,
+        objective: int = 0,
+        reward_key=("agents", "reward"),
+        distance_key=("agents", "goal_distance"),
+        terminated_key="terminated",
+    ) -> None:
+        if not kappa >= 0:
+            raise ValueError(f"shaping kappa must be >= 0, got {kappa}")
+        if not 0.0 < gamma <= 1.0:
+            raise ValueError(
+                f"shaping gamma (the learner's discount) must lie in (0, 1], got {gamma}"
+            )
+        super().__init__(in_keys=[distance_key, terminated_key], out_keys=[reward_key])
+        self.kappa = float(kappa)
+        self.gamma = float(gamma)
+        self.objective = int(objective)
+
+    def check_gamma(self, gamma: float) -> None:
+        """Raise ``ValueError`` unless ``gamma`` (the learner's discount) is this transform's."""
+        if abs(float(gamma) - self.gamma) > 1e-6:  # the loss keeps gamma in float32
+            raise ValueError(
+                f"ShortestPathShaping uses gamma={self.gamma} but the learner discounts with "
+                f"gamma={float(gamma):.6g}: potential-based shaping needs the learner's discount"
+            )
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase):
+        dist_key, term_key = self.in_keys
+        d_t = tensordict.get(dist_key, None)
+        d_next = next_tensordict.get(dist_key, None)
+        if d_t is None or d_next is None:
+            raise KeyError(
+                f"ShortestPathShaping needs {dist_key!r} before and after the step "
+                "(MAiFEnv writes it; keep it when selecting keys)"
+            )
+        terminated = next_tensordict.get(term_key)  # [*B, 1]
+        d_next = d_next.masked_fill(terminated.unsqueeze(-2), 0.0)  # d_{t+1} = 0 at the end
+        bonus = self.kappa * (d_t - self.gamma * d_next)  # [*B, M, 1]
+        reward = next_tensordict.get(self.out_keys[0]).clone()
+        reward[..., self.objective] += bonus[..., 0].to(reward.dtype)
+        next_tensordict.set(self.out_keys[0], reward)
+        return next_tensordict
+
+
+def find_shaping(env) -> list[Transform]:
+    """The :class:`ShortestPathShaping` transforms of a (possibly nested) ``TransformedEnv``."""
+    found = []
+    while env is not None:
+        transform = getattr(env, "transform", None)
+        if transform is not None:
+            parts = list(transform) if hasattr(transform, "__iter__") else [transform]
+            found += [t for t in parts if isinstance(t, ShortestPathShaping)]
+        env = getattr(env, "base_env", None)
+    return found
+
+
+class ProgressBonus(Transform):
+    """The undiscounted progress bonus ``kappa * (d_t - d_{t+1})`` (the shipped model's shaping).
+
+    Kept because ``experiment=default`` (which trained ``src/maif/checkpoints/mfceq.pt``) used
+    it as ``env.shaping_kind=progress``. It is potential-based only for ``gamma = 1``: under the
+    learner's ``gamma < 1`` it rewards every cell of progress the same wherever it happens, so
+    it can change which policy is optimal; prefer :class:`ShortestPathShaping`.
 
     ``d`` is the BFS distance to the agent's goal. It is read from the observation the agent
     acted on: a move along one of its shortest-path channels (2-5 at the centre cell) lowers
@@ -103,7 +207,7 @@ class ShortestPathShaping(Transform):
         >>> from maif.envs import InstanceGenerator, MAiFEnv
         >>> inst = InstanceGenerator(12, 3, 2, seed=0).sample(1)
         >>> env = MAiFEnv(instances=inst, batch_size=[1])
-        >>> env = TransformedEnv(env, ShortestPathShaping(0.075))
+        >>> env = TransformedEnv(env, ProgressBonus(0.075))
         >>> td = env.reset()
         >>> td["agents", "action"] = torch.nn.functional.one_hot(torch.tensor([[4, 4]]), 5)
         >>> env.step(td)["next", "agents", "reward"][..., 0].tolist()  # waits off the goal

@@ -29,7 +29,13 @@ from torchrl.data import (
 from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.objectives import SoftUpdate
 
-from maif.envs import InstanceGenerator, MAiFEnv, PreferenceTransform, ShortestPathShaping
+from maif.envs import (
+    InstanceGenerator,
+    MAiFEnv,
+    PreferenceTransform,
+    ProgressBonus,
+    ShortestPathShaping,
+)
 from maif.modules import (
     MFQNetwork,
     MFQStateEncoder,
@@ -58,6 +64,7 @@ __all__ = [
     "make_optimizer",
     "make_policy",
     "make_replay_buffer",
+    "make_shaping",
     "make_target_updater",
     "make_value_network",
 ]
@@ -72,6 +79,7 @@ def make_env(
     seed: int,
     preference: float | None = None,
     device: str = "cpu",
+    gamma: float | None = None,
 ) -> EnvBase:
     """A sampled-mode ``MAiFEnv`` with a ``PreferenceTransform`` (module level: picklable).
 
@@ -81,6 +89,8 @@ def make_env(
         seed: seeds the instance generator and the preference sampler.
         preference: a fixed ``lam`` (default: ``env.preference``; ``None`` samples it).
         device: env device.
+        gamma: the learner's discount, required by ``env.shaping > 0`` with
+            ``env.shaping_kind="potential"`` (potential-based shaping must use it).
     """
     lam = env.preference if preference is None else preference
     gen = InstanceGenerator(
@@ -99,8 +109,23 @@ def make_env(
     )
     out = TransformedEnv(base, PreferenceTransform(lam=lam, seed=seed + 1))
     if env.shaping > 0:
-        out.append_transform(ShortestPathShaping(env.shaping))
+        out.append_transform(make_shaping(env, gamma))
     return out
+
+
+def make_shaping(env: EnvConfig, gamma: float | None):
+    """The path shaping of ``env.shaping_kind`` with ``kappa = env.shaping``."""
+    if env.shaping_kind == "potential":
+        if gamma is None:
+            raise ValueError(
+                "env.shaping_kind=potential needs the learner's gamma (make_env(..., gamma=))"
+            )
+        return ShortestPathShaping(env.shaping, gamma=gamma)
+    if env.shaping_kind == "progress":
+        return ProgressBonus(env.shaping)
+    raise ValueError(
+        f"env.shaping_kind must be 'potential' or 'progress', got {env.shaping_kind!r}"
+    )
 
 
 def make_value_network(model: ModelConfig, fov: int = 9):
@@ -182,10 +207,14 @@ def make_collector(
     num_agents: int,
     seed: int,
     total_frames: int,
+    gamma: float | None = None,
 ):
-    """A torchrl collector over ``num_collectors`` workers (``backend`` local or ray)."""
+    """A torchrl collector over ``num_collectors`` workers (``backend`` local or ray).
+
+    ``gamma`` (the learner's discount) goes to :func:`make_env` for potential-based shaping.
+    """
     fns = [
-        functools.partial(make_env, env, map_size, num_agents, seed + 1000 * i)
+        functools.partial(make_env, env, map_size, num_agents, seed + 1000 * i, gamma=gamma)
         for i in range(collector.num_collectors)
     ]
     # frames_per_batch counts env-steps of the batched env: round to whole batched steps

@@ -50,7 +50,10 @@ class EnvConfig:
     max_steps: int = 256  # truncation horizon
     num_envs: int = 16  # B: envs batched in one MAiFEnv per collector worker
     preference: float | None = None  # fixed lam for training; None samples lam ~ U[0, 1)
-    shaping: float = 0.0  # kappa of ShortestPathShaping (0 = the env's reward as is)
+    shaping: float = 0.0  # kappa of the path shaping (0 = the env's reward as is)
+    # potential: ShortestPathShaping, kappa * (d_t - gamma * d_{t+1}) with the loss's gamma
+    # (DESIGN §1) | progress: ProgressBonus, the undiscounted bonus of the shipped model
+    shaping_kind: str = "potential"
 
 
 @dataclass

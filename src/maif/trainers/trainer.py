@@ -27,7 +27,7 @@ from torchrl.collectors import Collector
 from tqdm.auto import tqdm
 
 from maif.data.trajectories import TransitionWriter, prefill_buffer
-from maif.envs import InstanceGenerator
+from maif.envs import InstanceGenerator, find_shaping
 from maif.metrics import path_metrics
 from maif.trainers import builders
 from maif.trainers.checkpoint import (
@@ -140,7 +140,14 @@ class MFCEQTrainer:
     # ------------------------------------------------------------------ collection
     def _default_collector(self, policy, map_size, num_agents, seed, total_frames):
         return builders.make_collector(
-            self.cfg.env, self.cfg.collector, policy, map_size, num_agents, seed, total_frames
+            self.cfg.env,
+            self.cfg.collector,
+            policy,
+            map_size,
+            num_agents,
+            seed,
+            total_frames,
+            gamma=self.loss.gamma,
         )
 
     def _sync_weights(self, collector) -> None:
@@ -279,6 +286,8 @@ class MFCEQTrainer:
                     self.policy, map_size, num_agents, seed, remaining
                 )
                 try:
+                    for shaping in find_shaping(getattr(collector, "env", None)):
+                        shaping.check_gamma(self.loss.gamma)
                     self._sync_weights(collector)
                     t = time.perf_counter()
                     for batch in collector:
