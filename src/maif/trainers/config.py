@@ -14,11 +14,13 @@ Example:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 __all__ = [
     "BufferConfig",
     "CollectorConfig",
     "CurriculumConfig",
+    "DemoConfig",
     "EnvConfig",
     "EvalConfig",
     "ExplorationConfig",
@@ -139,6 +141,24 @@ class BufferConfig:
 
 
 @dataclass
+class DemoConfig:
+    """Demonstrations (DQfD): planner transitions in their own, never-evicted buffer.
+
+    See :mod:`maif.trainers.demos` (sampling, agent counts, resume checks) and
+    :class:`maif.objectives.DemonstrationMarginLoss` (the margin term).
+    """
+
+    dataset: Any = None  # demonstration-set DIR (maif demonstrate) or [DIR, ...]; None = off
+    ratio: float = 0.25  # share of every batch drawn from the demonstrations (at the start)
+    ratio_end: float | None = None  # the floor the ratio decays to (None = keep demo.ratio)
+    decay_updates: int = 0  # online updates over which the ratio goes ratio -> ratio_end
+    decay_kind: str = "linear"  # linear | exponential | cosine (maif.objectives.schedules)
+    margin: float = 0.8  # DQfD's margin l(a_E, a) off the demonstrated action
+    margin_weight: float = 1.0  # lambda_2: weight of loss_demo beside the envelope loss
+    pretrain_updates: int = 0  # updates on demonstrations only (TD + margin) before collecting
+
+
+@dataclass
 class OptimConfig:
     """Optimizer and update rate."""
 
@@ -187,6 +207,7 @@ class TrainConfig:
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     buffer: BufferConfig = field(default_factory=BufferConfig)
+    demo: DemoConfig = field(default_factory=DemoConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)

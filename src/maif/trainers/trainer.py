@@ -38,6 +38,7 @@ from maif.trainers.checkpoint import (
 )
 from maif.trainers.config import TrainConfig
 from maif.trainers.curriculum import Curriculum
+from maif.trainers.demos import DemoReplay, make_demo_loss
 from maif.trainers.loggers import make_logger
 from maif.trainers.solver import greedy_rollout
 
@@ -120,6 +121,12 @@ class MFCEQTrainer:
         self.iteration = self.frames = self.updates = 0
         self._collectors_built = 0
         self._buffer_agents: int | None = None
+        self.demos = self.demo_loss = None
+        if cfg.demo.dataset:  # DQfD: a never-evicted demo buffer and the margin loss
+            self.demos = DemoReplay.from_config(cfg.demo, self._transition_keys(), cfg.seed)
+            self.demo_loss = make_demo_loss(
+                self.value_network, cfg.demo, getattr(self.loss, "team_reduction", None)
+            )
         if cfg.buffer.prefill_from:
             n = prefill_buffer(self.replay_buffer, cfg.buffer.prefill_from)
             log.info("pre-filled the replay buffer with %d transitions", n)
@@ -161,34 +168,75 @@ class MFCEQTrainer:
         return list(dict.fromkeys([*self.loss.in_keys, ("next", "truncated")]))
 
     # ------------------------------------------------------------------ one iteration
+    def _sample(self) -> TensorDictBase:
+        if self.demos is None:
+            return self.replay_buffer.sample()
+        online = self.updates - self.demos.pretrained
+        return self.demos.batch(self.replay_buffer, self.cfg.buffer.batch_size, online)
+
     def _update(self) -> dict[str, float]:
         stats: dict[str, float] = {}
         for _ in range(self.cfg.optim.updates_per_batch):
-            sample = self.replay_buffer.sample().to(self.cfg.device)
-            out = self.loss(sample)
-            total = out["loss_a"] + out["loss_b"]
-            total.backward()
-            if self.cfg.optim.grad_clip > 0:
-                grad_norm = torch.nn.utils.clip_grad_norm_(
-                    self.loss.value_network_params.values(True, True), self.cfg.optim.grad_clip
-                )
-                stats["train/grad_norm"] = float(grad_norm)
-            self.optimizer.step()
-            self.optimizer.zero_grad(set_to_none=True)
-            self.target_updater.step()
-            self.homotopy.step()
-            if self.cfg.buffer.prioritized:
-                self.replay_buffer.update_tensordict_priority(sample)
-            self.updates += 1
-            stats.update(
-                {
-                    "train/loss": float(total.detach()),
-                    "train/l_a": float(out["l_a"]),
-                    "train/l_b": float(out["l_b"]),
-                    "train/zeta": float(out["zeta"]),
-                }
+            stats.update(self._gradient_step(self._sample()))
+        return stats
+
+    def _pretrain(self) -> None:
+        """``demo.pretrain_updates`` updates on demonstrations only, before collecting."""
+        todo = self.demos.pretrain_updates - self.demos.pretrained
+        if todo <= 0:
+            return
+        M = self.curriculum.current[1]
+        if self.demos.use_agents(M) == 0:
+            raise ValueError(
+                f"demo.pretrain_updates={self.demos.pretrain_updates} but demo.dataset has no "
+                f"rows with {M} agents (the first level's); rows per agent count: "
+                f"{self.demos.counts}"
             )
-            self._call("post_update", out)
+        log.info("pre-training on demonstrations: %d updates", todo)
+        for _ in range(todo):
+            stats = self._gradient_step(self.demos.pretrain_batch(self.cfg.buffer.batch_size))
+            self.demos.pretrained += 1
+        if self.logger is not None:
+            for k, v in stats.items():
+                if v == v:
+                    self.logger.log_scalar(k.replace("train/", "pretrain/"), v, step=0)
+
+    def _gradient_step(self, sample: TensorDictBase) -> dict[str, float]:
+        """One update: losses, clipping, optimizer, target and homotopy steps, priorities."""
+        stats: dict[str, float] = {}
+        sample = sample.to(self.cfg.device)
+        out = self.loss(sample)
+        if self.demo_loss is not None:
+            out.update(self.demo_loss(sample))
+        total = sum(v for k, v in out.items() if k.startswith("loss_"))
+        total.backward()
+        if self.cfg.optim.grad_clip > 0:
+            grad_norm = torch.nn.utils.clip_grad_norm_(
+                self.loss.value_network_params.values(True, True), self.cfg.optim.grad_clip
+            )
+            stats["train/grad_norm"] = float(grad_norm)
+        self.optimizer.step()
+        self.optimizer.zero_grad(set_to_none=True)
+        self.target_updater.step()
+        self.homotopy.step()
+        if self.cfg.buffer.prioritized:
+            collected = sample if "demo" not in sample else sample[~sample["demo"].reshape(-1)]
+            if collected.numel():
+                self.replay_buffer.update_tensordict_priority(collected)
+        self.updates += 1
+        stats.update(
+            {
+                "train/loss": float(total.detach()),
+                "train/l_a": float(out["l_a"]),
+                "train/l_b": float(out["l_b"]),
+                "train/zeta": float(out["zeta"]),
+            }
+        )
+        if self.demo_loss is not None:
+            stats["train/loss_demo"] = float(out["loss_demo"].detach())
+            stats["train/demo_accuracy"] = float(out["demo_accuracy"])
+            stats["train/demo_fraction"] = float(out["demo_fraction"])
+        self._call("post_update", out)
         return stats
 
     def _store(self, batch: TensorDictBase) -> TensorDictBase:
@@ -203,6 +251,8 @@ class MFCEQTrainer:
             log.info("agent count %s -> %d: starting a new replay buffer", self._buffer_agents, M)
             self.replay_buffer = self.replay_buffer_factory()
         self._buffer_agents = M
+        if self.demos is not None:
+            self.demos.use_agents(M)
         if self.writer is not None:
             self.writer.write(data)
         self.replay_buffer.extend(data)
@@ -277,6 +327,8 @@ class MFCEQTrainer:
             dynamic_ncols=True,
         )
         try:
+            if self.demos is not None:
+                self._pretrain()
             while not self._done():
                 map_size, num_agents = self.curriculum.current
                 seed = self.cfg.seed + 1_000_003 * (self._collectors_built + 1) + self.iteration
@@ -387,6 +439,8 @@ class MFCEQTrainer:
                 "collectors_built": self._collectors_built,
             },
             "rng": rng_state(),
+            # the demo rows are not saved (reloaded from demo.dataset): only their fingerprints
+            "demo": self.demos.state_dict() if self.demos is not None else None,
         }
 
     def save(self, path: str | Path | None = None) -> Path:
@@ -417,6 +471,11 @@ class MFCEQTrainer:
         self.iteration, self.frames, self.updates = c["iteration"], c["frames"], c["updates"]
         self._collectors_built = c.get("collectors_built", 0)
         set_rng_state(state["rng"])
+        demo = state.get("demo")
+        if demo is not None and self.demos is not None:
+            self.demos.check_state(demo)  # the same sets, unchanged (a clear error otherwise)
+        elif (demo is None) != (self.demos is None):
+            log.info("%s: demonstrations %s on resume", source, "added" if demo is None else "off")
 
     def load(self, path: str | Path) -> None:
         """Restore a checkpoint written by :meth:`save` (and its buffer, if saved)."""
