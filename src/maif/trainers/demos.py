@@ -23,7 +23,7 @@ missing or changed.
 Example:
     >>> import tempfile, torch
     >>> from tensordict import TensorDict
-    >>> from maif.data import TransitionWriter
+    >>> from maif.data.trajectories import TransitionWriter
     >>> with tempfile.TemporaryDirectory() as d:
     ...     rows = TensorDict({"x": torch.zeros(6, 3), "demo": torch.ones(6, 1, dtype=bool)}, [6])
     ...     rows["agents"] = TensorDict({"a": torch.zeros(6, 2, 1)}, [6, 2])
