@@ -196,3 +196,48 @@ def test_pretraining_needs_demos_of_the_first_level(tmp_path):
     cfg = smoke(tmp_path, f"demo.dataset={tmp_path / 'd4'}", "demo.pretrain_updates=2")
     with pytest.raises(ValueError, match="no rows with 3 agents"):
         MFCEQTrainer(cfg).train()
+
+
+# ----------------------------------------------------------------------------- acceptance
+
+
+@pytest.mark.slow
+def test_cli_demonstrate_pretrain_resume_evaluate(tmp_path):
+    """20 tiny instances -> SPP + SWARM demonstrations -> train with pre-training -> resume ->
+    evaluate, all through the CLI."""
+    import json
+
+    from maif.cli import main
+
+    inst, demos, run = tmp_path / "inst", tmp_path / "demos", tmp_path / "run"
+    gen = ["--map-size", "12", "--formation-size", "3", "--agents", "3", "--num", "20"]
+    assert main(["generate", *gen, "--seed", "5", "--out", str(inst)]) == 0
+    argv = [f"instances={inst}", f"out={demos}", "solvers=swarm,spp", "experiment=smoke"]
+    assert main(["demonstrate", *argv, "progress=false"]) == 0
+    info = json.loads((demos / "demos.json").read_text())
+    assert info["counts"]["instances_with_demo"] == 20
+    train = ["experiment=smoke", f"out_dir={run}", "progress=false", "eval.every=0"]
+    demo = [f"demo.dataset={demos}", "demo.pretrain_updates=6", "demo.ratio=0.5"]
+    assert main(["train", *train, *demo, "collector.total_frames=128"]) == 0
+    state = torch.load(run / "checkpoints" / "last.pt", weights_only=False)
+    assert state["demo"]["pretrained"] == 6 and str(demos) in state["demo"]["fingerprints"]
+    assert state["counters"]["updates"] == 6 + 2 * 2  # pre-training + 2 batches x 2 updates
+    assert main(["train", f"resume={run}", "collector.total_frames=192"]) == 0
+    state = torch.load(run / "checkpoints" / "last.pt", weights_only=False)
+    assert state["counters"]["updates"] == 12 and state["demo"]["pretrained"] == 6
+    out = tmp_path / "eval"
+    ckpt = run / "checkpoints" / "last.pt"
+    rc = main(
+        [
+            "evaluate",
+            "solver=mfceq",
+            f"solver.checkpoint={ckpt}",
+            "solver.max_steps=32",
+            f"instances={inst}",
+            f"out={out}",
+            "progress=false",
+        ]
+    )
+    assert rc == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert 0.0 <= summary["success_rate"] <= 1.0
