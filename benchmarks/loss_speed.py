@@ -5,6 +5,7 @@ P = 9), the default ``MFQNetwork``. Run::
 
     python3 benchmarks/loss_speed.py --threads 1
     python3 benchmarks/loss_speed.py --threads 2
+    python3 benchmarks/loss_speed.py --threads 1 --demo-ratio 0.25  # + DemonstrationMarginLoss
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import torch
 from tensordict import TensorDict
 
 from maif.modules import MFQNetwork, make_mfq_value_network
-from maif.objectives import EnvelopeMeanFieldLoss
+from maif.objectives import DemonstrationMarginLoss, EnvelopeMeanFieldLoss
 
 
 def agents(B: int, M: int) -> TensorDict:
@@ -58,6 +59,12 @@ def main() -> None:
     p.add_argument("--num-preferences", type=int, default=8)
     p.add_argument("--threads", type=int, default=torch.get_num_threads())
     p.add_argument("--repeats", type=int, default=5)
+    p.add_argument(
+        "--demo-ratio",
+        type=float,
+        default=0.0,
+        help="also time DemonstrationMarginLoss with this share of demo rows in the batch",
+    )
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -103,6 +110,23 @@ def main() -> None:
         "loss_forward_s": round(timeit(loss_fwd, args.repeats), 4),
         "loss_forward_backward_s": round(timeit(loss_fwd_bwd, args.repeats), 4),
     }
+    if args.demo_ratio > 0:
+        margin = DemonstrationMarginLoss(value_net)
+        n_demo = round(args.demo_ratio * B)
+        data["demo"] = (torch.arange(B) < n_demo)[:, None]
+
+        def margin_fwd_bwd():
+            margin.zero_grad()
+            margin(data)["loss_demo"].backward()
+
+        def both_fwd_bwd():
+            loss.zero_grad()
+            out = loss(data).update(margin(data))
+            sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+
+        res["demo_rows"] = n_demo
+        res["margin_forward_backward_s"] = round(timeit(margin_fwd_bwd, args.repeats), 4)
+        res["loss_plus_margin_forward_backward_s"] = round(timeit(both_fwd_bwd, args.repeats), 4)
     print(json.dumps(res))
 
 

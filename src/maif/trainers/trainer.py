@@ -7,6 +7,12 @@ the exploration -> sync the collectors' weights -> log, evaluate, checkpoint. Pr
 new curriculum level rebuilds the collectors (and empties the buffer when the agent count
 changes, since transitions of different ``M`` do not stack).
 
+With ``demo.dataset`` set (DQfD; :mod:`maif.trainers.demos`), every batch mixes in a scheduled
+share of demonstration rows from their own never-evicted buffer, the
+:class:`~maif.objectives.DemonstrationMarginLoss` joins the envelope loss (all ``loss_*``
+entries are summed), and ``demo.pretrain_updates`` updates on demonstrations alone precede the
+first collection.
+
 Every piece can be passed in instead of built from the config, and hooks
 (``post_collect``, ``post_update``, ``post_iteration``, ``post_eval``) receive the trainer and a
 tensordict or dict of what just happened.
