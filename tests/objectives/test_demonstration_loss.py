@@ -160,5 +160,5 @@ def test_composes_with_envelope_loss():
         total.backward()
         opt.step()
     out = margin(data)
-    assert float(out["loss_demo"]) < 0.2 * first
+    assert float(out["loss_demo"].detach()) < 0.2 * first
     assert float(out["demo_accuracy"]) == 1.0
