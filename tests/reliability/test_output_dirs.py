@@ -93,7 +93,7 @@ def test_generate_refuses_a_non_empty_out(inst, tmp_path):
         "--out",
         str(sol),
     ]
-    with pytest.raises(ValueError, match="not empty.*--overwrite"):
+    with pytest.raises(ValueError, match="not empty.*overwrite=true"):
         generate_main(args)
     assert _digest(sol) == before
     load_solutions(sol)
