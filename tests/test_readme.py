@@ -34,6 +34,9 @@ SKIP = {
     "maif train experiment=default out_dir=runs/default ": "hours: the shipped model run",
     "maif train resume=runs/default": "needs the hours-long default run",
     "maif train experiment=default out_dir=runs/d2": "an hours-long run (W&B, 2 collectors)",
+    "python3 examples/torchrl_vdn.py --instances sets/16x16_m4 ": (
+        "5 CPU-minutes of training; tests/examples/test_torchrl_vdn.py runs it small"
+    ),
 }
 
 
