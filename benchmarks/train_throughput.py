@@ -1,86 +1,217 @@
-"""Training throughput of the `default` config: collector frames/s and learner updates/s.
+"""Training throughput, fp32 vs bf16 side by side: learner updates/s, collection frames/s, roofline.
 
-    python benchmarks/train_throughput.py [--frames 4096] [--updates 50] [--collectors 1 2]
+    python3 benchmarks/train_throughput.py --threads 1 [--repeats 5] [--frames 2048]
 
-A frame is one step of one environment (M agent-steps). Collection runs the Boltzmann policy
-of an untrained network through torchrl collectors at the first curriculum level; the learner
-figure is forward + backward + Adam + soft update of the envelope loss on a full batch.
+One run measures, interleaving the variants round by round (so a busy shared machine slows
+them alike and the ratios hold):
+
+* learner updates/s (envelope loss forward + backward, grad clip, Adam, soft target update on
+  a fixed batch) of the ``default`` model at batch 64 x 5 agents (the ``default`` preset) and at
+  the paper's 192 transitions x 16 agents, for three variants: ``before`` (float32 and the
+  head evaluated on the concatenated ``[s, abar, omega]`` for every preference, as the code was
+  before issue 14), ``fp32`` and ``bf16`` (the current code in each precision);
+* the achieved GFLOP/s of each learner step (matmul + convolution FLOPs counted by
+  ``torch.utils.flop_counter``) beside the machine's 2048^2 matmul peaks in fp32 and bf16;
+* collection frames/s of the ``default`` preset (its epsilon-greedy policy, untrained network)
+  with 1 and 2 collectors, fp32 vs bf16, at the preset's 16 envs per collector and at 64.
+
+A frame is one step of one environment (M agent-steps). Prints a markdown report.
 """
 
 from __future__ import annotations
 
 import argparse
 import platform
+import statistics
 import time
 
 import torch
+from torch.utils._python_dispatch import TorchDispatchMode
+from torch.utils._pytree import tree_map
+from torch.utils.flop_counter import flop_registry
 
+from maif.modules import PreferenceConditionedHead
 from maif.trainers import builders, load_config
 
 
-def collect_rate(cfg, num_collectors: int, frames: int) -> float:
-    cfg.collector.num_collectors = num_collectors
-    value = builders.make_value_network(cfg.model, cfg.env.fov)
-    policy = builders.make_policy(value, cfg.exploration)
-    map_size, agents = cfg.curriculum.levels[0].map_size, cfg.curriculum.levels[0].num_agents
-    col = builders.make_collector(cfg.env, cfg.collector, policy, map_size, agents, 0, -1)
-    it = iter(col)
-    next(it)  # warm-up: worker start, first resets
-    n, t = 0, time.perf_counter()
-    while n < frames:
-        n += next(it).numel()
-    rate = n / (time.perf_counter() - t)
-    col.shutdown()
-    return rate
+class BeforeHead(PreferenceConditionedHead):
+    """The head as it was before issue 14: one linear layer on ``cat([s, abar, omega])``.
+
+    ``forward_preferences = None`` makes the loss expand the state over the ``P`` preferences.
+    """
+
+    forward_preferences = None
+
+    def forward(self, state, mean_action, preference):
+        if preference.ndim == state.ndim - 1:
+            preference = preference.unsqueeze(-2)
+        preference = preference.to(state.dtype).expand(*state.shape[:-1], self.num_objectives)
+        q = self.net(torch.cat([state, mean_action.to(state.dtype), preference], -1))
+        return q.reshape(*state.shape[:-1], self.num_actions, self.num_objectives)
 
 
-def update_rate(cfg, updates: int) -> tuple[float, int]:
-    value = builders.make_value_network(cfg.model, cfg.env.fov)
-    policy = builders.make_policy(value, cfg.exploration)
+def make_learner(cfg, variant: str):
+    precision = "fp32" if variant == "before" else variant
+    value = builders.make_value_network(cfg.model, cfg.env.fov, precision=precision)
+    if variant == "before":
+        net = value.module[1].module
+        old = BeforeHead(net.net[0].in_features - 7, hidden=cfg.model.hidden)
+        old.load_state_dict(net.state_dict())
+        value.module[1].module = old
     loss = builders.make_loss(value, cfg.loss)
     opt = builders.make_optimizer(loss, cfg.optim)
     target = builders.make_target_updater(loss, cfg.loss)
-    lv = cfg.curriculum.levels[0]
-    env = builders.make_env(cfg.env, lv.map_size, lv.num_agents, 0)
-    data = env.rollout(
-        max(4, cfg.buffer.batch_size // cfg.env.num_envs + 1), policy, break_when_any_done=False
-    )
-    batch = data.reshape(-1)[: cfg.buffer.batch_size].select(*loss.in_keys, strict=False)
-    for i in range(updates + 3):
-        if i == 3:
-            t = time.perf_counter()
+    params = list(loss.value_network_params.values(True, True))
+
+    def step(batch):
         out = loss(batch)
         (out["loss_a"] + out["loss_b"]).backward()
+        torch.nn.utils.clip_grad_norm_(params, cfg.optim.grad_clip)
         opt.step()
-        opt.zero_grad()
+        opt.zero_grad(set_to_none=True)
         target.step()
-    return updates / (time.perf_counter() - t), batch.shape[0]
+
+    return loss, step
+
+
+def make_batch(cfg, batch: int, agents: int, map_size: int):
+    """``batch`` transitions of ``agents`` agents from a rollout of the untrained policy."""
+    env_cfg = type(cfg.env)(**{**vars(cfg.env), "num_envs": 16})
+    env = builders.make_env(env_cfg, map_size, agents, 0)
+    value = builders.make_value_network(cfg.model, cfg.env.fov)
+    policy = builders.make_policy(value, cfg.exploration)
+    data = env.rollout(batch // 16 + 1, policy, break_when_any_done=False)
+    loss = builders.make_loss(value, cfg.loss)
+    return data.reshape(-1)[:batch].select(*loss.in_keys, strict=False).clone()
+
+
+class _CountFlops(TorchDispatchMode):
+    """Matmul / convolution FLOPs of the aten ops run under it (``torch.utils.flop_counter``'s
+    formulas; its ``FlopCounterMode`` cannot track modules whose parameters are tensordicts)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.flops = 0
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        out = func(*args, **kwargs)
+        packet = func._overloadpacket
+        if packet in flop_registry:
+            shape = lambda x: x.shape if isinstance(x, torch.Tensor) else x  # noqa: E731
+            self.flops += flop_registry[packet](
+                *tree_map(shape, args), **tree_map(shape, kwargs), out_val=tree_map(shape, out)
+            )
+        return out
+
+
+def step_flops(step, batch) -> int:
+    with _CountFlops() as fc:
+        step(batch)
+    return fc.flops
+
+
+def matmul_peak(dtype: torch.dtype, n: int = 2048, reps: int = 5) -> float:
+    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
+    a @ b
+    t = time.perf_counter()
+    for _ in range(reps):
+        a @ b
+    return 2 * n**3 * reps / (time.perf_counter() - t) / 1e9
+
+
+def learner_section(cfg, batch: int, agents: int, map_size: int, repeats: int, updates: int):
+    variants = ["before", "fp32", "bf16"]
+    data = make_batch(cfg, batch, agents, map_size)
+    steps = {}
+    for v in variants:
+        torch.manual_seed(0)
+        steps[v] = make_learner(cfg, v)[1]
+        for _ in range(2):  # warm-up (oneDNN primitives, allocator)
+            steps[v](data)
+    flops = {v: step_flops(steps[v], data) for v in variants}
+    rates: dict[str, list[float]] = {v: [] for v in variants}
+    for _ in range(repeats):
+        for v in variants:
+            t = time.perf_counter()
+            for _ in range(updates):
+                steps[v](data)
+            rates[v].append(updates / (time.perf_counter() - t))
+    return {v: (statistics.median(rates[v]), flops[v]) for v in variants}
+
+
+def collect_rate(cfg, precision: str, num_collectors: int, num_envs: int, frames: int) -> float:
+    cfg.collector.num_collectors = num_collectors
+    cfg.env.num_envs = num_envs
+    value = builders.make_value_network(cfg.model, cfg.env.fov, precision=precision)
+    policy = builders.make_policy(value, cfg.exploration)
+    lv = cfg.curriculum.levels[0]
+    col = builders.make_collector(cfg.env, cfg.collector, policy, lv.map_size, lv.num_agents, 0, -1)
+    try:
+        it = iter(col)
+        next(it)  # warm-up: worker start, first resets
+        n, t = 0, time.perf_counter()
+        while n < frames:
+            n += next(it).numel()
+        return n / (time.perf_counter() - t)
+    finally:
+        col.shutdown()
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__)
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--experiment", default="default")
-    p.add_argument("--frames", type=int, default=4096)
-    p.add_argument("--updates", type=int, default=50)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--repeats", type=int, default=5, help="interleaved rounds per measurement")
+    p.add_argument("--updates", type=int, default=5, help="updates per round")
+    p.add_argument("--frames", type=int, default=2048, help="frames per collection round")
     p.add_argument("--collectors", type=int, nargs="+", default=[1, 2])
+    p.add_argument("--num-envs", type=int, nargs="+", default=[16, 64])
+    p.add_argument("--skip-collection", action="store_true")
     a = p.parse_args()
-    torch.set_num_threads(2)
+    torch.set_num_threads(a.threads)
     cfg = load_config([f"experiment={a.experiment}"])
     lv = cfg.curriculum.levels[0]
     print(
-        f"# train throughput, experiment={a.experiment}: {lv.map_size}x{lv.map_size}, "
-        f"{lv.num_agents} agents, {cfg.env.num_envs} envs per worker; "
-        f"{platform.processor() or platform.machine()}, torch threads 2\n"
+        f"# train throughput, experiment={a.experiment}; "
+        f"{platform.processor() or platform.machine()}, torch {torch.__version__}, "
+        f"{a.threads} thread(s), medians of {a.repeats} interleaved rounds\n"
     )
-    print("| num_collectors | env frames/s | agent-steps/s |\n|---|---|---|")
-    for n in a.collectors:
-        r = collect_rate(load_config([f"experiment={a.experiment}"]), n, a.frames)
-        print(f"| {n} | {r:,.0f} | {r * lv.num_agents:,.0f} |")
-    u, bs = update_rate(cfg, a.updates)
+    peak = {"fp32": matmul_peak(torch.float32), "bf16": matmul_peak(torch.bfloat16)}
     print(
-        f"\nlearner: {u:.2f} updates/s at batch {bs} transitions x {lv.num_agents} agents, "
-        f"N_omega={cfg.loss.num_preferences} ({u * bs:,.0f} transitions/s)"
+        f"matmul 2048^2 peak: fp32 {peak['fp32']:,.0f} GFLOP/s, bf16 {peak['bf16']:,.0f} GFLOP/s\n"
     )
+    print(
+        "| batch | variant | updates/s | x before | GFLOP per update | GFLOP/s "
+        "| % of fp32 peak | % of bf16 peak |\n|---|---|---|---|---|---|---|---|"
+    )
+    sizes = ((cfg.buffer.batch_size, lv.num_agents, lv.map_size), (192, 16, 48))
+    for batch, agents, map_size in sizes:
+        res = learner_section(cfg, batch, agents, map_size, a.repeats, a.updates)
+        base = res["before"][0]
+        for v, (rate, flops) in res.items():
+            gflops = rate * flops / 1e9
+            print(
+                f"| {batch} x {agents} | {v} | {rate:.2f} | {rate / base:.2f} | "
+                f"{flops / 1e9:.2f} | {gflops:,.0f} | {100 * gflops / peak['fp32']:.0f} % | "
+                f"{100 * gflops / peak['bf16']:.0f} % |"
+            )
+    if a.skip_collection:
+        return
+    print(
+        f"\ncollection, {lv.map_size}x{lv.map_size}, {lv.num_agents} agents, policy "
+        f"{cfg.exploration.kind}:\n\n| num_envs | collectors | precision | env frames/s | "
+        "agent-steps/s |\n|---|---|---|---|---|"
+    )
+    rates: dict[tuple, list[float]] = {}
+    keys = [(e, n, pr) for e in a.num_envs for n in a.collectors for pr in ("fp32", "bf16")]
+    for _ in range(max(1, a.repeats // 2)):
+        for key in keys:
+            cfg_k = load_config([f"experiment={a.experiment}"])
+            rates.setdefault(key, []).append(collect_rate(cfg_k, key[2], key[1], key[0], a.frames))
+    for e, n, pr in keys:
+        r = statistics.median(rates[(e, n, pr)])
+        print(f"| {e} | {n} | {pr} | {r:,.0f} | {r * lv.num_agents:,.0f} |")
 
 
 if __name__ == "__main__":

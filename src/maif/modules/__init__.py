@@ -18,7 +18,9 @@ from maif.modules.qnet import (
     PreferenceConditionedHead,
     RelativePositionEncoder,
     check_preference,
+    get_precision,
     make_mfq_value_network,
+    set_precision,
 )
 
 __all__ = [
@@ -33,7 +35,9 @@ __all__ = [
     "RelativePositionEncoder",
     "Scalarize",
     "check_preference",
+    "get_precision",
     "make_mfq_policy",
     "make_mfq_value_network",
     "scalarize",
+    "set_precision",
 ]

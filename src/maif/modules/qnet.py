@@ -17,11 +17,20 @@ One network is shared by every agent. Each agent's vector Q-values
 :class:`~tensordict.nn.TensorDictModule` in a :class:`~tensordict.nn.TensorDictSequential`, so
 that the envelope loss can encode each state once and evaluate the head under many
 preferences.
+
+Precision. :func:`set_precision` (``"fp32"`` or ``"bf16"``) makes the state encoder and the head
+run their convolutions and linear layers under :func:`torch.autocast` (CPU or CUDA) in
+bfloat16, while the parameters stay float32 (the master weights) and every stage returns
+float32, so the loss, the TD targets and the policies' argmax see float32. The integer-valued
+parts (the relative-position raster, ``best_offset``) always run in float32.
 """
 
 from __future__ import annotations
 
+import contextlib
+
 import torch
+import torch.nn.functional as F
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from tensordict.utils import NestedKey
 from torch import nn
@@ -46,7 +55,80 @@ __all__ = [
     "make_mfq_value_network",
     "check_preference",
     "symlog",
+    "PRECISIONS",
+    "set_precision",
+    "get_precision",
 ]
+
+#: ``precision`` name -> autocast dtype (``None``: plain float32).
+PRECISIONS: dict[str, torch.dtype | None] = {"fp32": None, "bf16": torch.bfloat16}
+
+
+def _autocast(module: nn.Module, x: torch.Tensor):
+    """The autocast context of a stage whose ``compute_dtype`` is set, else a no-op."""
+    dtype = getattr(module, "compute_dtype", None)
+    if dtype is None or x.device.type not in ("cpu", "cuda"):
+        return contextlib.nullcontext()
+    return torch.autocast(x.device.type, dtype=dtype)
+
+
+def _conv_input(x: torch.Tensor) -> torch.Tensor:
+    """Channels-last images under bf16 autocast (oneDNN's fast bf16 convolutions), else as is.
+
+    Measured (benchmarks/README.md, "Learner speed"): on 3,072 9x9 observations the two
+    convolutions of ``ObservationEncoder`` take 44 ms in float32, 14 ms in bf16 and 9 ms in
+    bf16 channels-last; float32 gains nothing from channels-last, so it stays contiguous.
+    """
+    if torch.is_autocast_enabled(x.device.type):
+        return x.contiguous(memory_format=torch.channels_last)
+    return x
+
+
+def set_precision(module: nn.Module, precision: str) -> nn.Module:
+    """Run every stage of ``module`` that supports it in ``precision`` (``"fp32"`` | ``"bf16"``).
+
+    The stages are the modules with a ``compute_dtype`` attribute (:class:`MFQStateEncoder`,
+    :class:`MLPStateEncoder`, :class:`PreferenceConditionedHead`); parameters are not touched
+    (they stay float32) and the stages return float32. Works on a bare network or on the
+    tensordict modules wrapping it, and travels with the module when it is pickled to collector
+    workers.
+
+    Args:
+        module: a network, or any module containing one.
+        precision: a key of :data:`PRECISIONS`.
+
+    Returns:
+        ``module`` (changed in place).
+
+    Example:
+        >>> net = set_precision(MFQNetwork(), "bf16")
+        >>> net.head.compute_dtype
+        torch.bfloat16
+        >>> q = net(torch.zeros(1, 2, 6, 9, 9), torch.zeros(1, 2, 2, 4), torch.zeros(1, 2, 5),
+        ...         torch.tensor([[0.5, 0.5]]))
+        >>> q.dtype, get_precision(net)
+        (torch.float32, 'bf16')
+    """
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {sorted(PRECISIONS)}, got {precision!r}")
+    stages = [m for m in module.modules() if hasattr(m, "compute_dtype")]
+    if not stages:
+        raise ValueError(
+            f"{type(module).__name__} has no stage that supports mixed precision "
+            "(no submodule with a compute_dtype attribute)"
+        )
+    for m in stages:
+        m.compute_dtype = PRECISIONS[precision]
+    return module
+
+
+def get_precision(module: nn.Module) -> str:
+    """The precision set by :func:`set_precision` (``"fp32"`` when none was set)."""
+    dtypes = {m.compute_dtype for m in module.modules() if hasattr(m, "compute_dtype")}
+    if len(dtypes) > 1:
+        raise ValueError(f"the stages of {type(module).__name__} mix precisions {dtypes}")
+    dtype = next(iter(dtypes), None)
+    return next(name for name, d in PRECISIONS.items() if d == dtype)
 
 
 def symlog(x: torch.Tensor) -> torch.Tensor:
@@ -116,7 +198,7 @@ class ObservationEncoder(nn.Module):
                 f"got {tuple(observation.shape)}"
             )
         lead = observation.shape[:-3]
-        x = observation.reshape(-1, *expected).to(torch.float32)
+        x = _conv_input(observation.reshape(-1, *expected).to(torch.float32))
         return self.linear(self.conv(x)).reshape(*lead, self.out_features)
 
 
@@ -201,7 +283,7 @@ class RelativePositionEncoder(nn.Module):
             raise ValueError("relative_position lists no agent (M' = 0)")
         rel = relative_position.to(torch.float32)
         lead = rel.shape[:-2]
-        img = self.rasterise(rel).reshape(-1, self.num_channels, self.side, self.side)
+        img = _conv_input(self.rasterise(rel).reshape(-1, self.num_channels, self.side, self.side))
         delta = best_offset(rel[..., :2], rel[..., 2:])  # [..., 2]
         scalars = torch.cat([symlog(delta), symlog(delta.abs().sum(-1, keepdim=True))], -1)
         x = torch.cat([self.conv(img), scalars.reshape(-1, 3)], -1)
@@ -218,6 +300,9 @@ class MFQStateEncoder(nn.Module):
     Keyword Args:
         out_features: size of the state embedding.
 
+    ``compute_dtype`` (set by :func:`set_precision`) is the autocast dtype of the whole stage;
+    the output is float32.
+
     Example:
         >>> enc = MFQStateEncoder(ObservationEncoder(), RelativePositionEncoder())
         >>> enc(torch.zeros(2, 3, 6, 9, 9), torch.zeros(2, 3, 3, 4)).shape
@@ -232,6 +317,7 @@ class MFQStateEncoder(nn.Module):
         out_features: int = 128,
     ) -> None:
         super().__init__()
+        self.compute_dtype: torch.dtype | None = None
         self.observation_encoder = observation_encoder
         self.relative_position_encoder = relative_position_encoder
         in_features = observation_encoder.out_features + relative_position_encoder.out_features
@@ -244,9 +330,11 @@ class MFQStateEncoder(nn.Module):
                 f"observation {tuple(observation.shape)} and relative_position "
                 f"{tuple(relative_position.shape)} disagree on the batch/agent dims"
             )
-        o = self.observation_encoder(observation)
-        r = self.relative_position_encoder(relative_position)
-        return self.linear(torch.cat([o, r], -1))
+        with _autocast(self, observation):
+            o = self.observation_encoder(observation)
+            r = self.relative_position_encoder(relative_position)
+            s = self.linear(torch.cat([o, r], -1))
+        return s.float()
 
 
 class MLPStateEncoder(nn.Module):
@@ -266,6 +354,7 @@ class MLPStateEncoder(nn.Module):
 
     def __init__(self, in_features: int, *, hidden: int = 64, out_features: int = 64) -> None:
         super().__init__()
+        self.compute_dtype: torch.dtype | None = None
         self.in_features = in_features
         self.net = nn.Sequential(
             nn.Linear(in_features, hidden), nn.ReLU(), nn.Linear(hidden, out_features), nn.ReLU()
@@ -277,7 +366,9 @@ class MLPStateEncoder(nn.Module):
             raise ValueError(
                 f"observation must be [..., {self.in_features}], got {tuple(observation.shape)}"
             )
-        return self.net(observation.to(torch.float32))
+        with _autocast(self, observation):
+            s = self.net(observation.to(torch.float32))
+        return s.float()
 
 
 class PreferenceConditionedHead(nn.Module):
@@ -294,6 +385,9 @@ class PreferenceConditionedHead(nn.Module):
         num_objectives: ``K`` (2 in MAiF).
         hidden: width of the two hidden layers.
         check_inputs: validate that the preference lies on the simplex (one host sync).
+
+    ``compute_dtype`` (set by :func:`set_precision`) is the autocast dtype of the head; the
+    output is float32.
 
     Example:
         >>> head = PreferenceConditionedHead(128)
@@ -312,6 +406,7 @@ class PreferenceConditionedHead(nn.Module):
         check_inputs: bool = True,
     ) -> None:
         super().__init__()
+        self.compute_dtype: torch.dtype | None = None
         self.num_actions = num_actions
         self.num_objectives = num_objectives
         self.check_inputs = check_inputs
@@ -323,22 +418,76 @@ class PreferenceConditionedHead(nn.Module):
             nn.Linear(hidden, num_actions * num_objectives),
         )
 
-    def forward(
+    def _first_layer(
         self, state: torch.Tensor, mean_action: torch.Tensor, preference: torch.Tensor
-    ) -> torch.Tensor:
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The first linear layer split by input: ``(W_s s + W_a abar, W_w omega + b)``.
+
+        ``W [s, abar, omega] + b`` equals the sum of the two parts, so the state part is
+        computed once per agent and the preference part once per preference (instead of
+        concatenating and multiplying ``[s, abar, omega]`` for every agent x preference).
+        """
+        lin = self.net[0]
+        D, A = state.shape[-1], self.num_actions
+        w = lin.weight
+        h_s = F.linear(state, w[:, :D]) + F.linear(mean_action.to(state.dtype), w[:, D : D + A])
+        h_w = F.linear(preference.to(state.dtype), w[:, D + A :], lin.bias)
+        return h_s, h_w
+
+    def _check_mean_action(self, state: torch.Tensor, mean_action: torch.Tensor) -> None:
         if mean_action.shape != (*state.shape[:-1], self.num_actions):
             raise ValueError(
                 f"mean_action must be {(*state.shape[:-1], self.num_actions)}, "
                 f"got {tuple(mean_action.shape)}"
             )
+
+    def forward(
+        self, state: torch.Tensor, mean_action: torch.Tensor, preference: torch.Tensor
+    ) -> torch.Tensor:
+        self._check_mean_action(state, mean_action)
         if self.check_inputs:
             check_preference(preference, self.num_objectives)
         if preference.ndim == state.ndim - 1:
             preference = preference.unsqueeze(-2)
-        preference = preference.to(state.dtype).expand(*state.shape[:-1], self.num_objectives)
-        x = torch.cat([state, mean_action.to(state.dtype), preference], -1)
-        q = self.net(x)
-        return q.reshape(*state.shape[:-1], self.num_actions, self.num_objectives)
+        if preference.ndim != state.ndim:
+            raise ValueError(
+                f"preference must be [*B, K] or [*B, M, K] for a state {tuple(state.shape)}, "
+                f"got {tuple(preference.shape)}"
+            )
+        torch.broadcast_shapes(preference.shape[:-1], state.shape[:-1])  # raises on mismatch
+        with _autocast(self, state):
+            h_s, h_w = self._first_layer(state, mean_action, preference)
+            q = self.net[1:](h_s + h_w)
+        return q.float().reshape(*state.shape[:-1], self.num_actions, self.num_objectives)
+
+    def forward_preferences(
+        self, state: torch.Tensor, mean_action: torch.Tensor, preferences: torch.Tensor
+    ) -> torch.Tensor:
+        """Q under ``P`` preferences in one call: ``[*B, P, K]`` -> ``[*B, P, M, A, K]``.
+
+        Equals ``forward`` of the state expanded over ``P`` (what the envelope loss needs), but
+        the state part of the first layer runs once instead of ``P`` times.
+
+        Example:
+            >>> head = PreferenceConditionedHead(8)
+            >>> s, abar = torch.randn(2, 3, 8), torch.rand(2, 3, 5)
+            >>> w = torch.tensor([[0.2, 0.8], [1.0, 0.0]]).expand(2, 2, 2)
+            >>> q = head.forward_preferences(s, abar, w)
+            >>> q.shape, torch.allclose(q[:, 1], head(s, abar, w[:, 1]), atol=1e-6)
+            (torch.Size([2, 2, 3, 5, 2]), True)
+        """
+        self._check_mean_action(state, mean_action)
+        if preferences.ndim != state.ndim or preferences.shape[:-2] != state.shape[:-2]:
+            raise ValueError(
+                f"preferences must be [*B, P, K] with *B = {tuple(state.shape[:-2])}, "
+                f"got {tuple(preferences.shape)}"
+            )
+        if self.check_inputs:
+            check_preference(preferences, self.num_objectives)
+        with _autocast(self, state):
+            h_s, h_w = self._first_layer(state, mean_action, preferences)
+            q = self.net[1:](h_s.unsqueeze(-3) + h_w.unsqueeze(-2))  # [*B, P, M, H]
+        return q.float().reshape(*q.shape[:-1], self.num_actions, self.num_objectives)
 
 
 class MFQNetwork(nn.Module):

@@ -19,7 +19,12 @@ the envelope candidates ``omega'`` for that transition (as envelope Q-learning d
 
 Efficiency. When the value network is a :class:`~tensordict.nn.TensorDictSequential`, its
 leading modules that do not read the preference (the state encoder) run once per state, and
-only the rest (the head) runs under the ``P`` preferences.
+only the rest (the head) runs under the ``P`` preferences. When that rest is one module whose
+network has ``forward_preferences(state, mean_action, preferences [N, P, K])`` (as
+:class:`~maif.modules.PreferenceConditionedHead`), the ``P`` preferences go to it in one call,
+which computes the state part of its first layer once per state instead of ``P`` times.
+Mixed precision is the network's business (:func:`maif.modules.set_precision`): its stages
+return float32, so the envelope's maximisation, the targets and the loss are float32.
 """
 
 from __future__ import annotations
@@ -272,6 +277,12 @@ class EnvelopeMeanFieldLoss(LossModule):
         with params.to_module(self.value_network):
             for m in prefix:
                 td = m(td)
+            fast = self._multi_preference_head(suffix)
+            if fast is not None:
+                state_key, mean_action_key = fast.in_keys[0], fast.in_keys[1]
+                return fast.module.forward_preferences(
+                    td.get(state_key), td.get(mean_action_key), preferences
+                )
             tdp = td.unsqueeze(1).expand(N, P).clone(recurse=False)
             tdp.set(self.tensor_keys.preference, preferences)
             for m in suffix:
@@ -283,6 +294,23 @@ class EnvelopeMeanFieldLoss(LossModule):
                 "use set_keys(action_value=...) to point the loss at its output"
             )
         return q
+
+    def _multi_preference_head(self, suffix: list[TensorDictModuleBase]):
+        """The suffix's single ``TensorDictModule`` if its net evaluates ``P`` preferences at once.
+
+        It must read ``(state, mean_action, preference)`` and write the action values.
+        """
+        if len(suffix) != 1:
+            return None
+        m = suffix[0]
+        net = getattr(m, "module", None)
+        if not callable(getattr(net, "forward_preferences", None)):
+            return None
+        k = self.tensor_keys
+        in_keys, out_keys = list(getattr(m, "in_keys", [])), list(getattr(m, "out_keys", []))
+        if len(in_keys) != 3 or in_keys[2] != k.preference or out_keys != [k.action_value]:
+            return None
+        return m
 
     def _preferences(self, own: torch.Tensor) -> torch.Tensor:
         """The ``[N, P, K]`` training / candidate preferences of each transition."""

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import os
 from pathlib import Path
 
 import torch
@@ -38,6 +39,7 @@ from maif.modules import (
     RelativePositionEncoder,
     make_mfq_policy,
     make_mfq_value_network,
+    set_precision,
 )
 from maif.objectives import EnvelopeMeanFieldLoss, HomotopySchedule
 from maif.trainers.config import (
@@ -60,9 +62,34 @@ __all__ = [
     "make_replay_buffer",
     "make_target_updater",
     "make_value_network",
+    "prefer_workqueue_threads",
 ]
 
 logger = logging.getLogger(__name__)
+
+
+def prefer_workqueue_threads() -> str | None:
+    """Use numba's ``workqueue`` threading layer unless the user chose one.
+
+    Measured (benchmarks/README.md, "Learner speed"): with the default ``omp`` layer, numba's
+    idle worker threads spin between the env's ``prange`` kernels and steal the cores from
+    torch in the same process. On the shared 2-core container (other jobs running) one envelope
+    update at batch 64 x 5 took 3.2 s after an env rollout vs 0.15 s with ``workqueue`` (or
+    ``OMP_WAIT_POLICY=passive``), and the in-process collector ran at ~50 vs ~800-1,800 frames/s.
+    Must run before the first parallel kernel of the process (numba fixes the layer then);
+    ``NUMBA_THREADING_LAYER`` in the environment wins.
+
+    Returns:
+        the layer asked for, or ``None`` when numba is missing or the user set one.
+    """
+    if "NUMBA_THREADING_LAYER" in os.environ:
+        return None
+    try:
+        import numba
+    except ImportError:  # pragma: no cover - numba is optional
+        return None
+    numba.config.THREADING_LAYER = "workqueue"
+    return "workqueue"
 
 
 def make_env(
@@ -82,6 +109,7 @@ def make_env(
         preference: a fixed ``lam`` (default: ``env.preference``; ``None`` samples it).
         device: env device.
     """
+    prefer_workqueue_threads()
     lam = env.preference if preference is None else preference
     gen = InstanceGenerator(
         map_size=map_size,
@@ -103,8 +131,12 @@ def make_env(
     return out
 
 
-def make_value_network(model: ModelConfig, fov: int = 9):
-    """``MFQNetwork`` wrapped by :func:`maif.modules.make_mfq_value_network`."""
+def make_value_network(model: ModelConfig, fov: int = 9, precision: str = "fp32"):
+    """``MFQNetwork`` wrapped by :func:`maif.modules.make_mfq_value_network`.
+
+    ``precision`` (``"fp32"`` | ``"bf16"``) is the autocast dtype of its encoder and head
+    (:func:`maif.modules.set_precision`); the parameters are float32 either way.
+    """
     obs = ObservationEncoder(
         fov=fov, channels=tuple(model.obs_channels), out_features=model.obs_features
     )
@@ -113,7 +145,7 @@ def make_value_network(model: ModelConfig, fov: int = 9):
     )
     encoder = MFQStateEncoder(obs, rel, out_features=model.state_features)
     head = PreferenceConditionedHead(model.state_features, hidden=model.hidden)
-    return make_mfq_value_network(MFQNetwork(encoder, head))
+    return set_precision(make_mfq_value_network(MFQNetwork(encoder, head)), precision)
 
 
 def make_policy(value_network, exploration: ExplorationConfig):

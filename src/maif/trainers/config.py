@@ -174,6 +174,11 @@ class TrainConfig:
     resume: str | None = None  # a checkpoint file or run directory to resume from
     seed: int = 0  # seeds torch, the instance generators and the preferences
     device: str = "cpu"  # learner device
+    # autocast dtype of the network's encoder and head, for the learner and the collectors'
+    # policy: bf16 | fp32. Weights, loss and TD targets stay float32. bf16 is the default:
+    # on AMX / AVX512-BF16 CPUs it trains faster at the same actions (benchmarks/README.md,
+    # "Learner speed"); use fp32 on CPUs without bf16 units, where autocast is slower.
+    precision: str = "bf16"
     checkpoint_every: int = 10  # iterations between checkpoints (0 = only at the end)
     max_iterations: int | None = None  # stop after N iterations (None = total_frames)
     progress: bool = True  # show a progress bar

@@ -93,7 +93,9 @@ class MFCEQTrainer:
         torch.manual_seed(cfg.seed)
         self.out_dir = Path(cfg.out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        self.value_network = value_network or builders.make_value_network(cfg.model, cfg.env.fov)
+        self.value_network = value_network or builders.make_value_network(
+            cfg.model, cfg.env.fov, precision=cfg.precision
+        )
         self.policy = policy or builders.make_policy(self.value_network, cfg.exploration)
         self.loss = loss or builders.make_loss(self.value_network, cfg.loss)
         self.optimizer = optimizer or builders.make_optimizer(self.loss, cfg.optim)
