@@ -4,7 +4,7 @@ Defaults: 192 transitions x 16 agents, N_omega = 8 sampled preferences (+ the tr
 P = 9), the default ``MFQNetwork``. Run::
 
     python3 benchmarks/loss_speed.py --threads 1
-    python3 benchmarks/loss_speed.py --threads 2
+    python3 benchmarks/loss_speed.py --threads 2 --precision bf16
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import time
 import torch
 from tensordict import TensorDict
 
-from maif.modules import MFQNetwork, make_mfq_value_network
+from maif.modules import MFQNetwork, make_mfq_value_network, set_precision
 from maif.objectives import EnvelopeMeanFieldLoss
 
 
@@ -58,12 +58,13 @@ def main() -> None:
     p.add_argument("--num-preferences", type=int, default=8)
     p.add_argument("--threads", type=int, default=torch.get_num_threads())
     p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--precision", choices=["fp32", "bf16"], default="fp32")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     B, M = args.batch, args.agents
 
-    net = MFQNetwork()
+    net = set_precision(MFQNetwork(), args.precision)
     value_net = make_mfq_value_network(net)
     loss = EnvelopeMeanFieldLoss(value_net, num_preferences=args.num_preferences)
     loss.make_value_estimator(gamma=0.99)
@@ -93,6 +94,7 @@ def main() -> None:
     t_net = timeit(net_fwd, args.repeats)
     res = {
         "threads": args.threads,
+        "precision": args.precision,
         "batch": B,
         "agents": M,
         "P": args.num_preferences + 1,

@@ -184,9 +184,17 @@ def make_target_updater(loss_module: EnvelopeMeanFieldLoss, loss: LossConfig) ->
 
 
 def make_optimizer(loss_module: EnvelopeMeanFieldLoss, optim: OptimConfig):
-    """Adam over the online parameters only."""
+    """Adam over the online parameters only.
+
+    The fused implementation (one kernel over all parameters; float32 on CPU or CUDA) replaces
+    the per-parameter loop, whose ~10 ops x 16 tensors were ~7 % of a bf16 learner step at
+    batch 64 x 5 in the profile (benchmarks/README.md, "Learner speed").
+    """
     params = list(loss_module.value_network_params.values(True, True))
-    return torch.optim.Adam(params, lr=optim.lr, weight_decay=optim.weight_decay)
+    fused = all(p.dtype == torch.float32 and p.device.type in ("cpu", "cuda") for p in params)
+    return torch.optim.Adam(
+        params, lr=optim.lr, weight_decay=optim.weight_decay, fused=fused or None
+    )
 
 
 def make_replay_buffer(buffer: BufferConfig, scratch_dir: str | Path | None = None):
