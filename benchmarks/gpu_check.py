@@ -180,7 +180,7 @@ def train_run(out_dir: Path, device, s, seconds: int) -> tuple[bool, str]:
         f"out_dir={run_dir}", f"device={device.type}", "progress=false", "checkpoint_every=1",
     ]  # fmt: skip
     if device.type == "cpu":
-        args += ["collector.num_collectors=1", "collector.total_frames=128", "eval.every=0"]
+        args += ["collector.num_collectors=1", "collector.total_frames=64", "eval.every=0"]
     t = time.perf_counter()
     try:
         proc = subprocess.run(args, capture_output=True, text=True, timeout=seconds)

@@ -386,8 +386,10 @@ class PreferenceConditionedHead(nn.Module):
         hidden: width of the two hidden layers.
         check_inputs: validate that the preference lies on the simplex (one host sync).
 
-    ``compute_dtype`` (set by :func:`set_precision`) is the autocast dtype of the head; the
-    output is float32.
+    ``compute_dtype`` (set by :func:`set_precision`) is the autocast dtype of the hidden
+    layers; the output layer always runs in float32. A bfloat16 output would round Q-values
+    of ~20 to steps of 0.125, which hides the differences the envelope and the greedy policy
+    rank: with it the deep-sea-treasure test's mean utility gap was 1.79 (limit 1.0).
 
     Example:
         >>> head = PreferenceConditionedHead(128)
@@ -457,8 +459,9 @@ class PreferenceConditionedHead(nn.Module):
         torch.broadcast_shapes(preference.shape[:-1], state.shape[:-1])  # raises on mismatch
         with _autocast(self, state):
             h_s, h_w = self._first_layer(state, mean_action, preference)
-            q = self.net[1:](h_s + h_w)
-        return q.float().reshape(*state.shape[:-1], self.num_actions, self.num_objectives)
+            h = self.net[1:-1](h_s + h_w)
+        q = self.net[-1](h.float())  # the output layer in float32: see the class docstring
+        return q.reshape(*state.shape[:-1], self.num_actions, self.num_objectives)
 
     def forward_preferences(
         self, state: torch.Tensor, mean_action: torch.Tensor, preferences: torch.Tensor
@@ -486,8 +489,9 @@ class PreferenceConditionedHead(nn.Module):
             check_preference(preferences, self.num_objectives)
         with _autocast(self, state):
             h_s, h_w = self._first_layer(state, mean_action, preferences)
-            q = self.net[1:](h_s.unsqueeze(-3) + h_w.unsqueeze(-2))  # [*B, P, M, H]
-        return q.float().reshape(*q.shape[:-1], self.num_actions, self.num_objectives)
+            h = self.net[1:-1](h_s.unsqueeze(-3) + h_w.unsqueeze(-2))  # [*B, P, M, H]
+        q = self.net[-1](h.float())
+        return q.reshape(*q.shape[:-1], self.num_actions, self.num_objectives)
 
 
 class MFQNetwork(nn.Module):
