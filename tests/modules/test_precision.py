@@ -170,14 +170,14 @@ def _load_benchmark():
 
 @pytest.mark.slow
 def test_shipped_model_greedy_actions_agree_in_bf16():
-    """4 instances of 32x32 / 10 (the benchmark's full figure uses 64): >= 99 % agent-steps."""
+    """8 instances of 32x32 / 10 (the benchmark's full figure uses 64): >= 99 % agent-steps."""
     from maif.envs import InstanceGenerator
     from maif.trainers.solver import PACKAGED_CHECKPOINT, load_policy_network
 
     bench = _load_benchmark()
     net, fov = load_policy_network(PACKAGED_CHECKPOINT)
-    insts = InstanceGenerator(32, 9, 10, seed=0).sample(4)
-    res = bench.agreement(net, insts, fov=fov, max_steps=96)
+    insts = InstanceGenerator(32, 9, 10, seed=0).sample(8)
+    res = bench.agreement(net, insts, fov=fov, max_steps=128)
     assert res["agent_steps"] > 1000
     assert res["agreement"] >= 0.99
     assert res["max_abs_q_diff"] > 0  # bf16 really ran
