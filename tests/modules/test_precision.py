@@ -87,8 +87,8 @@ def test_bad_precision_raises():
         builders.make_value_network(ModelConfig(), precision="half")
 
 
-def test_config_default_is_bf16_and_builder_applies_it():
-    assert TrainConfig().precision == "bf16"
+def test_config_default_is_fp32_and_builder_applies_bf16():
+    assert TrainConfig().precision == "fp32"
     assert get_precision(builders.make_value_network(ModelConfig(), precision="bf16")) == "bf16"
     assert get_precision(builders.make_value_network(ModelConfig())) == "fp32"
 

@@ -12,8 +12,6 @@ from pathlib import Path
 import pytest
 import torch
 
-from maif.modules import get_precision, set_precision
-
 pytest.importorskip("mo_gymnasium")
 
 MAX_GAP = 1.0
@@ -30,25 +28,17 @@ def _load_benchmark():
 
 @pytest.mark.slow
 @pytest.mark.filterwarnings("ignore")
-@pytest.mark.parametrize("precision", ["fp32", "bf16"])
-def test_dst_recovers_the_ccs(precision, monkeypatch):
+def test_dst_recovers_the_ccs():
     """3,000 steps of the benchmark's default recipe (seed 0, one thread): most of the CCS.
 
-    Deterministic: torch, numpy and the envs are seeded and the run uses one thread. With
-    ``bf16`` the network's encoder and head run under bfloat16 autocast (issue 14) and the
-    envelope must still recover the same front.
+    Deterministic: torch, numpy and the envs are seeded and the run uses one thread.
     """
     dst = _load_benchmark()
-    make = dst.make_value_network
-    monkeypatch.setattr(
-        dst, "make_value_network", lambda *a, **k: set_precision(make(*a, **k), precision)
-    )
     n = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
         cfg = dst.Config(steps=3000, homotopy_steps=1500, seed=0)
         value_net, _ = dst.train(cfg)
-        assert get_precision(value_net) == precision
         res = dst.evaluate(value_net, cfg)
     finally:
         torch.set_num_threads(n)

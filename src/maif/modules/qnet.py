@@ -389,7 +389,7 @@ class PreferenceConditionedHead(nn.Module):
     ``compute_dtype`` (set by :func:`set_precision`) is the autocast dtype of the hidden
     layers; the output layer always runs in float32. A bfloat16 output would round Q-values
     of ~20 to steps of 0.125, which hides the differences the envelope and the greedy policy
-    rank: with it the deep-sea-treasure test's mean utility gap was 1.79 (limit 1.0).
+    rank.
 
     Example:
         >>> head = PreferenceConditionedHead(128)

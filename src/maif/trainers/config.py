@@ -175,10 +175,11 @@ class TrainConfig:
     seed: int = 0  # seeds torch, the instance generators and the preferences
     device: str = "cpu"  # learner device
     # autocast dtype of the network's encoder and head, for the learner and the collectors'
-    # policy: bf16 | fp32. Weights, loss and TD targets stay float32. bf16 is the default:
-    # on AMX / AVX512-BF16 CPUs it trains faster at the same actions (benchmarks/README.md,
-    # "Learner speed"); use fp32 on CPUs without bf16 units, where autocast is slower.
-    precision: str = "bf16"
+    # policy: fp32 | bf16 (weights, loss and TD targets stay float32). fp32 by measurement: bf16
+    # makes the learner 1.3-2.1x faster here and keeps 99.8 % of the shipped model's greedy
+    # actions, but it broke the deep-sea-treasure envelope check (mean utility gap 3.06 vs
+    # 0.016 in fp32, limit 1.0; benchmarks/README.md, "Learner speed"). Opt in with bf16.
+    precision: str = "fp32"
     checkpoint_every: int = 10  # iterations between checkpoints (0 = only at the end)
     max_iterations: int | None = None  # stop after N iterations (None = total_frames)
     progress: bool = True  # show a progress bar
