@@ -5,6 +5,7 @@ P = 9), the default ``MFQNetwork``. Run::
 
     python3 benchmarks/loss_speed.py --threads 1
     python3 benchmarks/loss_speed.py --threads 2
+    python3 benchmarks/loss_speed.py --threads 2 --precision bf16
     python3 benchmarks/loss_speed.py --threads 1 --demo-ratio 0.25  # + DemonstrationMarginLoss
 """
 
@@ -17,7 +18,7 @@ import time
 import torch
 from tensordict import TensorDict
 
-from maif.modules import MFQNetwork, make_mfq_value_network
+from maif.modules import MFQNetwork, make_mfq_value_network, set_precision
 from maif.objectives import DemonstrationMarginLoss, EnvelopeMeanFieldLoss
 
 
@@ -65,12 +66,13 @@ def main() -> None:
         default=0.0,
         help="also time DemonstrationMarginLoss with this share of demo rows in the batch",
     )
+    p.add_argument("--precision", choices=["fp32", "bf16"], default="fp32")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     B, M = args.batch, args.agents
 
-    net = MFQNetwork()
+    net = set_precision(MFQNetwork(), args.precision)
     value_net = make_mfq_value_network(net)
     loss = EnvelopeMeanFieldLoss(value_net, num_preferences=args.num_preferences)
     loss.make_value_estimator(gamma=0.99)
@@ -100,6 +102,7 @@ def main() -> None:
     t_net = timeit(net_fwd, args.repeats)
     res = {
         "threads": args.threads,
+        "precision": args.precision,
         "batch": B,
         "agents": M,
         "P": args.num_preferences + 1,
