@@ -38,7 +38,7 @@ from torchrl.modules import EGreedyModule, MultiAgentMLP, QMixer, QValueModule, 
 from torchrl.objectives import QMixerLoss, SoftUpdate, ValueEstimators
 
 from maif.data import load_instances
-from maif.envs import InstanceGenerator, MAiFEnv, ShortestPathShaping
+from maif.envs import InstanceGenerator, MAiFEnv, ProgressBonus
 from maif.evaluation import evaluate_to_dir
 from maif.planners.common import Plan
 
@@ -49,7 +49,7 @@ log = logging.getLogger("torchrl_vdn")
 # fmt: off
 DEFAULTS = dict(
     map_size=16, formation_size=4, agents=4, max_steps=256,  # training instances and horizon
-    lam=0.5, shaping=1.0,  # omega = (lam, 1 - lam); ShortestPathShaping kappa (0: off)
+    lam=0.5, shaping=1.0,  # omega = (lam, 1 - lam); ProgressBonus kappa (0: off)
     num_envs=16, frames=200_000, frames_per_batch=512, updates_per_batch=8, batch_size=128,
     cpu_budget_s=0.0,  # stop training after this many CPU seconds of this process (0: frames)
     buffer=50_000, hidden=128, lr=5e-4, gamma=0.95, tau=0.005,
@@ -60,7 +60,7 @@ DEFAULTS = dict(
 
 def make_env(args, batch: int, instances=None) -> TransformedEnv:
     """MAiFEnv + the stock recipe. The flat float copy goes to its own key because
-    ``ShortestPathShaping`` reads the uint8 field of view of the step it shapes."""
+    the shaping reads the uint8 field of view of the step it shapes."""
     gen = InstanceGenerator(args.map_size, args.formation_size, args.agents, seed=args.seed)
     env = MAiFEnv(
         instances=instances,
@@ -68,7 +68,9 @@ def make_env(args, batch: int, instances=None) -> TransformedEnv:
         batch_size=[batch],
         max_steps=args.max_steps,
     )
-    shaping = [ShortestPathShaping(args.shaping)] if args.shaping else []
+    # the undiscounted progress bonus of the measured run (ShortestPathShaping(kappa, gamma=)
+    # is the exact potential-based form)
+    shaping = [ProgressBonus(args.shaping)] if args.shaping else []
     return TransformedEnv(
         env,
         Compose(

@@ -20,7 +20,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import TransformedEnv
 from torchrl.objectives import SoftUpdate
 
-from maif.envs import InstanceGenerator, MAiFEnv, PreferenceTransform, ShortestPathShaping
+from maif.envs import InstanceGenerator, MAiFEnv, PreferenceTransform, ProgressBonus
 from maif.modules import (
     MFQNetwork,
     MFQStateEncoder,
@@ -49,7 +49,9 @@ gen = InstanceGenerator(map_size=L, formation_size=F, num_agents=M, seed=args.se
 env = TransformedEnv(
     MAiFEnv(generator=gen, batch_size=[8], max_steps=T), PreferenceTransform(seed=args.seed)
 )
-env.append_transform(ShortestPathShaping(1.0))
+# (ProgressBonus: kappa * (d_t - d_{t+1}), what the figures in benchmarks/README.md used;
+# ShortestPathShaping(kappa, gamma=0.9) is the exact potential-based form with the loss's gamma)
+env.append_transform(ProgressBonus(1.0))
 
 # learner: a small shared Q-network, epsilon-greedy exploration whose random moves mostly follow
 # the shortest-path channels (guide), the envelope loss with its target network

@@ -107,7 +107,7 @@ def test_corrupt_dataset_directory(tmp_path):
         load_instances(tmp_path / "missing")
     (tmp_path / "junk").mkdir()
     (tmp_path / "junk" / "meta.json").write_text("{not json")
-    with pytest.raises(ValueError, match="not a readable TensorDict memmap"):
+    with pytest.raises(ValueError, match="is unreadable: .*meta.json' is not readable JSON"):
         load_instances(tmp_path / "junk")
     # a valid memmap whose contents are not an instance set
     good = save_instances(instances_from_maps("a.A"), tmp_path / "ok")

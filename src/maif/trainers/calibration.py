@@ -269,13 +269,13 @@ def HELP():  # noqa: N802 - the command's help, as maif.cli reads it
     from maif.cli import REQUIRED, CommandHelp
 
     return CommandHelp(
-        usage="calibrate checkpoint=IN instances=DIR out=OUT.pt [key=value ...]",
+        usage="calibrate [checkpoint=IN] instances=DIR out=OUT.pt [key=value ...]",
         purpose="Run a checkpoint's policy on a validation set at a grid of network preferences "
         "and write a copy of the checkpoint that carries the table (success, makespan, F_avg per "
         "preference); maif evaluate solver=mfceq solver.mix_lambda=MU then runs the preference "
         "that minimises MIX(MU) among the most successful ones. The input is never modified.",
         keys=[
-            ("checkpoint", REQUIRED, "a maif train checkpoint or run directory"),
+            ("checkpoint", "the shipped model", "a maif train checkpoint or run directory"),
             ("instances", REQUIRED, "the validation instance set (keep it apart from test sets)"),
             ("out", REQUIRED, "the calibrated checkpoint to write"),
             ("preferences", "[0.0,0.05,...,1.0]", "network preferences to evaluate"),
@@ -284,7 +284,7 @@ def HELP():  # noqa: N802 - the command's help, as maif.cli reads it
             ("overwrite", False, "replace an existing out"),
         ],
         examples=[
-            "maif calibrate checkpoint=runs/smoke instances=sets/val out=runs/smoke/calibrated.pt"
+            "maif calibrate instances=sets/val out=runs/calibrated.pt preferences=[0.5,0.9,1.0]"
         ],
     )
 
@@ -300,14 +300,14 @@ def _parse(argv: Sequence[str]) -> dict[str, str]:
 
 
 def calibrate_main(argv: Sequence[str]) -> int:
-    """``maif calibrate checkpoint=IN instances=DIR out=OUT.pt [preferences=0,0.1,...]
+    """``maif calibrate [checkpoint=IN] instances=DIR out=OUT.pt [preferences=0,0.1,...]
     [beta=50|null] [seed=0] [overwrite=true]``: measure a preference table on a validation
     set and write a copy of the checkpoint that carries it (``solver.mix_lambda`` then uses it).
     """
     from maif.cli import is_help, print_help
     from maif.data import load_instances
     from maif.trainers.checkpoint import read_checkpoint, resolve_checkpoint, write_checkpoint
-    from maif.trainers.solver import load_policy_network
+    from maif.trainers.solver import PACKAGED_CHECKPOINT, load_policy_network
 
     if is_help(argv):
         return print_help("calibrate")
@@ -316,10 +316,10 @@ def calibrate_main(argv: Sequence[str]) -> int:
     unknown = sorted(set(opts) - known)
     if unknown:
         raise ValueError(f"unknown key(s) {unknown}; accepted: {sorted(known)}")
-    missing = [k for k in ("checkpoint", "instances", "out") if k not in opts]
+    missing = [k for k in ("instances", "out") if k not in opts]
     if missing:
-        raise ValueError(f"missing {missing}: maif calibrate checkpoint=IN instances=DIR out=OUT")
-    src = resolve_checkpoint(opts["checkpoint"])
+        raise ValueError(f"missing {missing}: maif calibrate [checkpoint=IN] instances=DIR out=OUT")
+    src = resolve_checkpoint(opts.get("checkpoint", PACKAGED_CHECKPOINT))
     out = Path(opts["out"])
     if out.exists() and opts.get("overwrite", "false").lower() != "true":
         raise ValueError(f"{str(out)!r} exists; pass overwrite=true to replace it")
@@ -344,9 +344,16 @@ def calibrate_main(argv: Sequence[str]) -> int:
     state.pop("maif_checkpoint", None)
     state["calibration"] = cal.to_dict()
     write_checkpoint(state, out)
-    picks = ", ".join(
-        f"MIX({mu:g}) -> lam {cal.network_preference(mu):g}" for mu in (0.1, 0.3, 0.5, 0.7, 0.9)
-    )
+    if all(m is None for m in cal.makespan):
+        log.warning(
+            "no preference solved a validation instance: the table is written, but "
+            "solver.mix_lambda will refuse it; calibrate on instances the model can solve"
+        )
+        picks = "none"
+    else:
+        picks = ", ".join(
+            f"MIX({mu:g}) -> lam {cal.network_preference(mu):g}" for mu in (0.1, 0.3, 0.5, 0.7, 0.9)
+        )
     log.info(
         "wrote %s with a calibration table over %d instances: %s", out, cal.num_instances, picks
     )
