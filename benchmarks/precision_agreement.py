@@ -56,7 +56,7 @@ def agreement(
             v32, v16 = a32["agents", "scalar_action_value"], a16["agents", "scalar_action_value"]
             qdiff = max(qdiff, float((v32 - v16)[active].abs().max()))
             qmax = max(qmax, float(v32[active].abs().max()))
-            td = env.step(a32)
+            td = env.step(a32.set("_step", active[:, None]))  # finished episodes sit out
             active = active & ~td["next", "done"].reshape(-1)
             if not bool(active.any()):
                 break
