@@ -1,9 +1,10 @@
 """MFC-EQ built by hand from maif's modules: the loop MFCEQTrainer runs, then a greedy evaluation.
 
-    python examples/train_by_hand.py                 # 12x12 maps, 3 agents, f = 3 (~5 min)
-    python examples/train_by_hand.py --frames 4000   # a shorter run (the test's)
+    python examples/train_by_hand.py                 # 12x12 maps, 3 agents, f = 3 (~2 min)
+    python examples/train_by_hand.py --frames 8000   # a shorter run (the test's)
 
-benchmarks/README.md records what it reaches (greedy success 0.81 at 12000 frames).
+benchmarks/README.md records what it reaches (greedy success 0.94-1.00 over three seeds at the
+default 48000 frames, about 100 s on 2 cores).
 
 Success means the episode ended with ``("next", "terminated")`` (every agent on its goal), not
 by truncation at ``max_steps``; the last line is the greedy success on fresh instances.
@@ -34,7 +35,7 @@ from maif.objectives import EnvelopeMeanFieldLoss, HomotopySchedule
 from maif.trainers import greedy_rollout
 
 p = argparse.ArgumentParser()
-p.add_argument("--frames", type=int, default=12_000, help="env steps (of the whole batch)")
+p.add_argument("--frames", type=int, default=48_000, help="env steps (of the whole batch)")
 p.add_argument("--warmup", type=int, default=512, help="transitions before the first update")
 p.add_argument("--eval-episodes", type=int, default=64, help="fresh instances for the final eval")
 p.add_argument("--seed", type=int, default=0)
