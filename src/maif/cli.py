@@ -30,6 +30,7 @@ __all__ = [
     "flags_to_key_values",
     "is_help",
     "main",
+    "parse_key_values",
     "print_help",
 ]
 
@@ -117,6 +118,49 @@ def print_help(name: str) -> int:
     """Print ``maif <name> --help`` to stdout; returns 0."""
     sys.stdout.write(_command_help(name).format())
     return 0
+
+
+def parse_key_values(
+    argv: Sequence[str],
+    top_keys: Sequence[str],
+    raw_keys: Sequence[str] = (),
+    solver_options: bool = True,
+) -> tuple[dict, dict]:
+    """Split ``key=value`` arguments into settings and ``solver.*`` options.
+
+    Values are YAML scalars (``0.5`` a float, ``true`` a bool, ``null`` ``None``) except for
+    ``raw_keys``, kept as stripped strings (paths, solver specs). A leading ``+`` (hydra's
+    append) is ignored; an unknown key is a ``ValueError`` naming the accepted ones.
+
+    Example:
+        >>> parse_key_values(["solver.lam=0.3", "workers=2", "out=01"], ["workers", "out"],
+        ...                  raw_keys=["out"])
+        ({'workers': 2, 'out': '01'}, {'lam': 0.3})
+    """
+    import yaml
+
+    top: dict = {}
+    opts: dict = {}
+    for arg in argv:
+        key, sep, raw = arg.partition("=")
+        key = key.strip().lstrip("+")
+        if not sep or not key:
+            raise ValueError(f"arguments are key=value, got {arg!r}")
+        if key in raw_keys:
+            top[key] = raw.strip()
+            continue
+        try:
+            value = yaml.safe_load(raw) if raw.strip() else ""
+        except yaml.YAMLError:
+            value = raw
+        if solver_options and key.startswith("solver."):
+            opts[key[len("solver.") :]] = value
+        elif key in top_keys:
+            top[key] = value
+        else:
+            extra = " or solver.KEY" if solver_options else ""
+            raise ValueError(f"unknown key {key!r}; expected one of {sorted(top_keys)}{extra}")
+    return top, opts
 
 
 def flags_to_key_values(argv: Sequence[str], booleans: Sequence[str] = ()) -> list[str]:

@@ -43,8 +43,6 @@ from __future__ import annotations
 
 import logging
 
-import yaml
-
 from maif.data.demonstrations import (
     DEFAULT_PREFERENCES,
     _split_top,
@@ -123,29 +121,9 @@ def parse_arguments(argv: list[str]) -> tuple[dict, dict]:
         >>> parse_arguments(["solvers=swarm(w=1.2),spp", "solver.time_limit_s=60", "fov=7"])
         ({'solvers': 'swarm(w=1.2),spp', 'fov': 7}, {'time_limit_s': 60})
     """
-    top: dict = {}
-    opts: dict = {}
-    for arg in argv:
-        key, sep, raw = arg.partition("=")
-        key = key.strip().lstrip("+")
-        if not sep or not key:
-            raise ValueError(f"arguments are key=value, got {arg!r}")
-        if key.startswith("solver."):
-            opts[key[len("solver.") :]] = _yaml(raw)
-        elif key in _RAW:
-            top[key] = raw.strip()
-        elif key in _TOP:
-            top[key] = _yaml(raw)
-        else:
-            raise ValueError(f"unknown key {key!r}; expected one of {sorted(_TOP)} or solver.KEY")
-    return top, opts
+    from maif.cli import parse_key_values
 
-
-def _yaml(raw: str):
-    try:
-        return yaml.safe_load(raw) if raw.strip() else ""
-    except yaml.YAMLError:
-        return raw
+    return parse_key_values(argv, sorted(_TOP), raw_keys=sorted(_RAW))
 
 
 def _list(raw: str) -> list[str]:

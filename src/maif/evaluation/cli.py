@@ -32,8 +32,6 @@ from __future__ import annotations
 
 import logging
 
-import yaml
-
 from maif.data.instances import load_instances
 from maif.data.output import check_not_input
 from maif.evaluation.runner import evaluate_to_dir
@@ -85,24 +83,9 @@ def parse_overrides(argv: list[str]) -> tuple[dict, dict]:
         >>> parse_overrides(["solver=spp", "solver.lam=0.3", "workers=2"])
         ({'solver': 'spp', 'workers': 2}, {'lam': 0.3})
     """
-    top: dict = {}
-    opts: dict = {}
-    for arg in argv:
-        key, sep, raw = arg.partition("=")
-        key = key.strip().lstrip("+")
-        if not sep or not key:
-            raise ValueError(f"arguments are key=value overrides, got {arg!r}")
-        try:
-            value = yaml.safe_load(raw) if raw.strip() else ""
-        except yaml.YAMLError:
-            value = raw
-        if key.startswith("solver."):
-            opts[key[len("solver.") :]] = value
-        elif key in _TOP:
-            top[key] = value
-        else:
-            raise ValueError(f"unknown key {key!r}; expected one of {sorted(_TOP)} or solver.KEY")
-    return top, opts
+    from maif.cli import parse_key_values
+
+    return parse_key_values(argv, sorted(_TOP))
 
 
 def evaluate_main(argv: list[str]) -> int:

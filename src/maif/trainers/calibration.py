@@ -289,33 +289,20 @@ def HELP():  # noqa: N802 - the command's help, as maif.cli reads it
     )
 
 
-def _parse(argv: Sequence[str]) -> dict[str, str]:
-    out = {}
-    for arg in argv:
-        key, sep, value = arg.partition("=")
-        if not sep:
-            raise ValueError(f"expected key=value, got {arg!r}")
-        out[key] = value
-    return out
-
-
 def calibrate_main(argv: Sequence[str]) -> int:
     """``maif calibrate [checkpoint=IN] instances=DIR out=OUT.pt [preferences=0,0.1,...]
     [beta=50|null] [seed=0] [overwrite=true]``: measure a preference table on a validation
     set and write a copy of the checkpoint that carries it (``solver.mix_lambda`` then uses it).
     """
-    from maif.cli import is_help, print_help
+    from maif.cli import is_help, parse_key_values, print_help
     from maif.data import load_instances
     from maif.trainers.checkpoint import read_checkpoint, resolve_checkpoint, write_checkpoint
     from maif.trainers.solver import PACKAGED_CHECKPOINT, load_policy_network
 
     if is_help(argv):
         return print_help("calibrate")
-    opts = _parse(argv)
-    known = {"checkpoint", "instances", "out", "preferences", "beta", "seed", "overwrite"}
-    unknown = sorted(set(opts) - known)
-    if unknown:
-        raise ValueError(f"unknown key(s) {unknown}; accepted: {sorted(known)}")
+    known = ["beta", "checkpoint", "instances", "out", "overwrite", "preferences", "seed"]
+    opts, _ = parse_key_values(argv, known, raw_keys=known, solver_options=False)
     missing = [k for k in ("instances", "out") if k not in opts]
     if missing:
         raise ValueError(f"missing {missing}: maif calibrate [checkpoint=IN] instances=DIR out=OUT")
