@@ -33,7 +33,7 @@ import uuid
 from collections.abc import Iterable
 from pathlib import Path
 
-__all__ = ["OutputDir", "check_not_input", "check_output_dir", "prepare_output_dir"]
+__all__ = ["OutputDir", "check_not_input", "check_output_dir", "fsync_dir", "prepare_output_dir"]
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +70,21 @@ def check_not_input(out: str | Path, inputs: Iterable[str | Path | None] = ()) -
         )
 
 
+def fsync_dir(path: str | Path) -> None:
+    """Flush a directory's entries (renames, new files) to disk; best effort where directories
+    cannot be opened."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # pragma: no cover - platforms without directory fds
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover
+        pass
+    finally:
+        os.close(fd)
+
+
 def _fsync_tree(root: Path) -> None:
     """Flush every file and directory below ``root`` to disk (best effort on odd systems)."""
     for dirpath, _, files in os.walk(root):
@@ -79,16 +94,7 @@ def _fsync_tree(root: Path) -> None:
                 os.fsync(fd)
             finally:
                 os.close(fd)
-        try:
-            fd = os.open(dirpath, os.O_RDONLY)
-        except OSError:  # pragma: no cover - directories cannot be opened on some systems
-            continue
-        try:
-            os.fsync(fd)
-        except OSError:  # pragma: no cover
-            pass
-        finally:
-            os.close(fd)
+        fsync_dir(dirpath)
 
 
 class OutputDir:

@@ -38,6 +38,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from maif.data.output import fsync_dir
+
 __all__ = [
     "FORMAT_VERSION",
     "CheckpointWriteError",
@@ -80,19 +82,6 @@ class CheckpointWriteError(OSError):
     """A checkpoint could not be written (e.g. a full disk); nothing was left behind."""
 
 
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:  # pragma: no cover - platforms without directory fds
-        return
-    try:
-        os.fsync(fd)
-    except OSError:  # pragma: no cover
-        pass
-    finally:
-        os.close(fd)
-
-
 def _write_durably(data: bytes, tmp: Path) -> None:
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
     try:
@@ -124,7 +113,7 @@ def write_checkpoint(state: dict, path: str | Path) -> Path:
         if path.is_file():
             os.replace(path, _previous(path))
         os.replace(tmp, path)
-        _fsync_dir(path.parent)
+        fsync_dir(path.parent)
     except OSError as err:
         tmp.unlink(missing_ok=True)
         reason = err.strerror or str(err)
