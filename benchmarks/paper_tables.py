@@ -353,12 +353,16 @@ def instance_set(setting: Setting, num: int, seed: int, cache: Path):
 # ------------------------------------------------------------------------------ evaluation
 
 
-def evaluate(name: str, param: float, td, args) -> dict:
-    """Run one solver at one parameter value on a set; the summary plus the per-instance rows."""
+def evaluate(name: str, param: float, td, args, option: str | None = None) -> dict:
+    """Run one solver at one parameter value on a set; the summary plus the per-instance rows.
+
+    ``option`` names the solver option the value goes to (default :data:`PARAM`'s; Table I
+    also runs MFC-EQ with ``mix_lambda``).
+    """
     from maif.evaluation.runner import run_solver
     from maif.evaluation.solvers import make_solver
 
-    opts = {PARAM[name]: param}
+    opts = {option or PARAM[name]: param}
     if name == "mfceq":
         opts.update(
             checkpoint=args.checkpoint, device=args.device, time_limit_s=args.mfceq_time_limit
@@ -382,7 +386,11 @@ def evaluate(name: str, param: float, td, args) -> dict:
         fmt(summary["F_avg"]),
         summary["wall_s"],
     )
-    return {"solver": name, "param": param, "summary": summary, "rows": res.rows}
+    out = {"solver": name, "param": param, "summary": summary, "rows": res.rows}
+    if option is not None:
+        out["option"] = option
+        out["network_preference"] = getattr(solver, "preference", None)
+    return out
 
 
 # ------------------------------------------------------------------------------ markdown
@@ -543,7 +551,9 @@ def _argmin(values: list[float | None]) -> int | None:
     return min(ok)[1] if ok else None
 
 
-def table1_body(summaries: list[dict]) -> tuple[list[str], list[bool | None]]:
+def table1_body(
+    summaries: list[dict], label: str = "omega(lam)", notes: list[str] | None = None
+) -> tuple[list[str], list[bool | None]]:
     """Table I's markdown rows (one summary per preference of :data:`MIX_LAMBDAS`) and, per
     MIX(lam) column, whether omega(lam) minimises it (``None``: no row with a success).
 
@@ -560,7 +570,7 @@ def table1_body(summaries: list[dict]) -> tuple[list[str], list[bool | None]]:
     mix_cols = [f"MIX({lam:g})" for lam in MIX_LAMBDAS]
     ours_min = [_argmin([s[c] for s in summaries]) for c in mix_cols]
     paper_min = [_argmin([PAPER_T1[lam][2 + j] for lam in MIX_LAMBDAS]) for j in range(5)]
-    head = ["omega(lam)", "success", "makespan", "F_avg", *mix_cols, "runtime s"]
+    head = [label, "success", "makespan", "F_avg", *mix_cols, "runtime s"]
     head += ["paper makespan", "paper F_avg", *(f"paper {c}" for c in mix_cols)]
     rows = []
     for k, (lam, s) in enumerate(zip(MIX_LAMBDAS, summaries, strict=True)):
@@ -570,7 +580,7 @@ def table1_body(summaries: list[dict]) -> tuple[list[str], list[bool | None]]:
         pmix = [f"**{p[2 + j]:.2f}**" if paper_min[j] == k else f"{p[2 + j]:.2f}" for j in range(5)]
         rows.append(
             [
-                f"{lam:g}",
+                f"{lam:g}" + (f" ({notes[k]})" if notes else ""),
                 fmt_ci(s, "success_rate"),
                 fmt_ci(s, "makespan"),
                 fmt_ci(s, "F_avg"),
@@ -591,11 +601,13 @@ def table1_body(summaries: list[dict]) -> tuple[list[str], list[bool | None]]:
         elif minimised[-1]:
             verdict.append(f"MIX({lam:g}): yes")
         else:
-            verdict.append(f"MIX({lam:g}): no, omega({MIX_LAMBDAS[k]:g})")
+            other = MIX_LAMBDAS[k]
+            row = f"omega({other:g})" if label == "omega(lam)" else f"{label} = {other:g}"
+            verdict.append(f"MIX({lam:g}): no, {row}")
     lines = [
         *md_table(head, rows),
         "",
-        "Is MIX(lam) minimised by the matching preference omega(lam)? "
+        f"Is MIX(lam) minimised by the matching row {label}? "
         f"{sum(m is True for m in minimised)} of {len(MIX_LAMBDAS)}: "
         + "; ".join(verdict)
         + ". (Paper: 5 of 5.)",
@@ -606,12 +618,18 @@ def table1_body(summaries: list[dict]) -> tuple[list[str], list[bool | None]]:
 def run_table1(args, records: list[dict]) -> tuple[list[str], dict]:
     setting = Setting(48, 9, 16)
     td = instance_set(setting, args.num, args.seed, args.cache)
-    res = []
+    res, mixed = [], []
     for lam in MIX_LAMBDAS:
         r = evaluate("mfceq", lam, td, args)
         records.append({"group": "table1", "setting": asdict(setting), **r})
         res.append(r)
+    for lam in MIX_LAMBDAS:
+        r = evaluate("mfceq", lam, td, args, option="mix_lambda")
+        records.append({"group": "table1", "setting": asdict(setting), **r})
+        mixed.append(r)
     body, _ = table1_body([r["summary"] for r in res])
+    notes = [f"net lam {r['network_preference']:g}" for r in mixed]
+    body_mix, _ = table1_body([r["summary"] for r in mixed], "solver.mix_lambda", notes)
     lines = header(
         "Paper Table I: MFC-EQ with different preferences, scored by MIX(lam)", args, args.num
     )
@@ -621,7 +639,15 @@ def run_table1(args, records: list[dict]) -> tuple[list[str], dict]:
         "Bold: the minimum of each MIX column (ours: among the rows with a success; the "
         "paper's bold entries are its diagonal). The paper reports no success rate for Table I.",
         "",
+        "**The raw network preference** (`solver.preference = lam`, the paper's omega(lam)):",
+        "",
         *body,
+        "",
+        "**The preference chosen for the trade-off** (`solver.mix_lambda = lam`: the checkpoint's "
+        "calibration table, or the analytic map `mu / (mu + 0.075 (1 - mu))` without one; the "
+        "network preference it picked is in brackets). The paper numbers repeat for reference.",
+        "",
+        *body_mix,
     ]
     return lines, {"kind": "table1", "res": res, "title": f"Table I, {setting.describe()}"}
 

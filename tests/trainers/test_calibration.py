@@ -15,7 +15,7 @@ from maif.trainers.calibration import (
     analytic_network_preference,
     calibrate_main,
 )
-from maif.trainers.checkpoint import read_checkpoint
+from maif.trainers.checkpoint import read_checkpoint, write_checkpoint
 from maif.trainers.solver import PACKAGED_CHECKPOINT
 
 
@@ -69,18 +69,26 @@ def _digest(path) -> str:
 def test_mix_lambda_through_the_solver_and_maif_calibrate(tmp_path):
     insts = tmp_path / "val"
     save_instances(InstanceGenerator(8, 2, 2, seed=0).sample(3), insts)
-    # no table in the shipped model: the analytic rule
-    solver = make_solver("mfceq", mix_lambda=0.5)
+    # the shipped model carries a table measured on 32x32 / 10 (benchmarks/README.md)
+    shipped = make_solver("mfceq", mix_lambda=0.5)
+    table = PreferenceCalibration.from_dict(read_checkpoint(PACKAGED_CHECKPOINT)["calibration"])
+    assert shipped.preference_rule == "calibrated"
+    assert shipped.preference == table.network_preference(0.5)
+    # a checkpoint without a table: the analytic rule
+    state = read_checkpoint(PACKAGED_CHECKPOINT)
+    del state["calibration"], state["maif_checkpoint"]
+    bare = write_checkpoint(state, tmp_path / "bare.pt")
+    solver = make_solver("mfceq", checkpoint=str(bare), mix_lambda=0.5)
     assert solver.preference_rule == "analytic"
     assert solver.preference == pytest.approx(analytic_network_preference(0.5))
     with pytest.raises(ValueError, match="not both"):
         make_solver("mfceq", mix_lambda=0.5, preference=0.5)
 
-    before = _digest(PACKAGED_CHECKPOINT)
+    before = _digest(bare)
     out = tmp_path / "calibrated.pt"
     argv = [f"instances={insts}", f"out={out}", "preferences=[0.2,0.9]", "beta=null"]
-    assert calibrate_main([f"checkpoint={PACKAGED_CHECKPOINT}", *argv]) == 0
-    assert _digest(PACKAGED_CHECKPOINT) == before  # the input is never modified
+    assert calibrate_main([f"checkpoint={bare}", *argv]) == 0
+    assert _digest(bare) == before  # the input is never modified
     state = read_checkpoint(out)
     table = PreferenceCalibration.from_dict(state["calibration"])
     assert table.preferences == (0.2, 0.9) and table.num_instances == 3 and table.beta is None
@@ -89,7 +97,7 @@ def test_mix_lambda_through_the_solver_and_maif_calibrate(tmp_path):
     assert solver.preference == table.network_preference(0.5)
 
     with pytest.raises(ValueError, match="exists; pass overwrite=true"):
-        calibrate_main([f"checkpoint={PACKAGED_CHECKPOINT}", *argv])
+        calibrate_main([f"checkpoint={bare}", *argv])
     with pytest.raises(ValueError, match="is the input checkpoint"):
         calibrate_main([f"checkpoint={out}", f"instances={insts}", f"out={out}", "overwrite=true"])
     with pytest.raises(ValueError, match="unknown key"):
