@@ -22,17 +22,9 @@ from maif.modules import (
 from maif.objectives import EnvelopeMeanFieldLoss
 from maif.trainers import builders
 from maif.trainers.config import ModelConfig, TrainConfig
+from tests.modules.test_mfq_network import inputs  # the shared random network inputs
 
 BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "precision_agreement.py"
-
-
-def inputs(B: int, M: int):
-    obs = torch.randint(0, 2, (B, M, 6, 9, 9), dtype=torch.uint8)
-    rel = torch.randint(-7, 8, (B, M, M, 4)).float()
-    rel = torch.where(torch.eye(M, dtype=torch.bool)[None, :, :, None], 0.0, rel)
-    ma = torch.rand(B, M, 5)
-    lam = torch.rand(B)
-    return obs, rel, ma / ma.sum(-1, keepdim=True), torch.stack([lam, 1 - lam], -1)
 
 
 def transitions(B: int, M: int) -> TensorDict:
