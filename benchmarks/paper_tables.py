@@ -72,6 +72,28 @@ training jobs on both cores) with the shipped model and 3 instances: 25 s of sol
 4.5 s per instance, SWARM 0.7 s, MFC-EQ 9 s for the batch), so about a minute for ``--quick``.
 Two workers on two free cores shorten the planner part.
 
+Results cache (``--results-cache DIR``, default ``benchmarks/.cache/results``, git-ignored):
+every row (one solver at one parameter value on one instance set) is written there as one JSON
+file as soon as it finishes (a temporary file renamed into place), and a later run that asks
+for the same row loads it instead of computing it (logged as ``cached: ... measured TIME``).
+A row's key is everything its result depends on: the solver and its options as passed to
+``make_solver`` (the parameter, the time limit: ``--time-limit`` for the planners,
+``--mfceq-time-limit`` for MFC-EQ; for MFC-EQ also the device, the option the value goes to,
+which ``--mfceq-option`` picks, the shield, and the SHA-256 of the checkpoint file, not its
+path), the instance set's cache name (its size, so ``--jsa-num``'s cap, and seed) with the
+SHA-256 of its content (a regenerated or different set never hits), and the SHA-256 of the
+``maif`` sources that compute the row (``PLANNER_SOURCES``; ``MFCEQ_SOURCES`` for MFC-EQ). So
+the planner rows, nearly all of a full run's time, are computed once and survive a new
+checkpoint, whose own rows alone are computed, and a run killed midway resumes at the row it
+was on. ``--workers``, the machine and its load are not in the key: a cached row's numbers,
+runtimes and timeouts are those of the run that measured it; its file records when (ISO time),
+on which machine, with which maif revision and how many workers, and each ``paper_<group>.md``
+lists its cached rows with that origin below its table (a run that computes every row writes
+the files as before). A file that cannot be read or does not fit its row is reported (a
+warning naming the file) and recomputed, never used. ``--no-results-cache`` computes every row
+and neither reads nor writes the cache; deleting the directory empties it. In ``--json`` a
+loaded row carries ``cached`` (its file and origin).
+
 Usage::
 
     python benchmarks/paper_tables.py --quick --checkpoint runs/paper/checkpoints/last.pt
@@ -88,16 +110,19 @@ checkpoint file or run directory (``checkpoints/last.pt`` inside it).
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import logging
 import os
 import platform
+import re
 import shlex
 import shutil
 import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass
+from datetime import datetime
 from pathlib import Path
 
 __all__ = ["GROUPS", "Setting", "instance_set", "main"]
@@ -386,7 +411,288 @@ def instance_set(setting: Setting, num: int, seed: int, cache: Path):
     return load_instances(path)
 
 
+# ------------------------------------------------------------------------------ results cache
+
+#: Where :class:`ResultsCache` keeps its rows by default (``--results-cache``).
+DEFAULT_RESULTS_CACHE = REPO / "benchmarks" / ".cache" / "results"
+#: Bumped whenever the layout of a cache file changes (older files then miss).
+RESULTS_CACHE_FORMAT = 1
+#: The ``maif`` sources (packages, searched recursively, or files; relative to the package)
+#: whose code computes a planner row: the planners, the plan protocol, plan validation and the
+#: grid graph, the runner and the metrics (``data/solutions.py`` holds a row's columns).
+PLANNER_SOURCES = (
+    "planners",
+    "solvers/protocol.py",
+    "solvers/validate.py",
+    "solvers/graph.py",
+    "evaluation",
+    "metrics.py",
+    "data/solutions.py",
+)
+#: The same for an MFC-EQ row: the learned solver with its rollout and shield (all of
+#: ``maif.solvers``), the network (``maif.modules``), the environment (``maif.envs``), the
+#: runner and the metrics, and the trainer files that rebuild the network from a checkpoint and
+#: pick ``mix_lambda``'s network preference.
+MFCEQ_SOURCES = (
+    "solvers",
+    "modules",
+    "envs",
+    "evaluation",
+    "metrics.py",
+    "data/solutions.py",
+    "trainers/builders.py",
+    "trainers/calibration.py",
+    "trainers/checkpoint.py",
+    "trainers/config.py",
+)
+#: solver -> the sources of its rows (:data:`PLANNER_SOURCES` for the others)
+ROW_SOURCES = {"mfceq": MFCEQ_SOURCES}
+
+
+def source_digest(parts: tuple[str, ...], root: Path | None = None) -> str:
+    """SHA-256 over the package-relative names and bytes of the ``.py`` files of ``parts``.
+
+    Args:
+        parts: packages (their ``.py`` files, recursively) or files, relative to ``root``.
+        root: the package directory (default: the imported ``maif``).
+
+    Raises:
+        ValueError: a part that is neither a directory nor a file under ``root``.
+
+    Example:
+        >>> source_digest(("metrics.py",)) == source_digest(("metrics.py",))
+        True
+        >>> source_digest(("metrics.py",)) == source_digest(("metrics.py", "planners"))
+        False
+    """
+    if root is None:
+        import maif
+
+        root = Path(maif.__file__).resolve().parent
+    files: set[Path] = set()
+    for part in parts:
+        path = root / part
+        if path.is_dir():
+            files.update(path.rglob("*.py"))
+        elif path.is_file():
+            files.add(path)
+        else:
+            raise ValueError(f"source {part!r} is neither a package nor a file under {root}")
+    h = hashlib.sha256()
+    for path in sorted(files):
+        data = path.read_bytes()
+        h.update(f"{path.relative_to(root).as_posix()}:{len(data)};".encode())
+        h.update(data)
+    return h.hexdigest()
+
+
+def file_sha256(path: str | Path) -> str:
+    """The SHA-256 of a file's bytes (a checkpoint's, in a results cache key)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+class ResultsCache:
+    """The per-row results of :func:`evaluate`, one JSON file per row in ``directory``.
+
+    A row's key (:meth:`key`) holds everything its result depends on: the solver, its options
+    as passed to ``make_solver`` (time limit included; a checkpoint by its SHA-256, not its
+    path), the instance set's name, size and content hash, and the hash of the ``maif``
+    sources that compute it (:data:`PLANNER_SOURCES`, :data:`MFCEQ_SOURCES`). A file holds the
+    key, the per-instance metric rows, the status counts, the wall time, and where and when it
+    was measured (``origin`` plus the time); :meth:`load` returns it only when all of that is
+    well formed and the key matches, else it warns, naming the file, and returns ``None``.
+    :meth:`store` writes atomically (a temporary file renamed into place).
+
+    Args:
+        directory: the cache directory (made on the first :meth:`store`).
+        origin: what :meth:`store` records beside the time: ``machine``, ``revision`` (of
+            maif), ``workers`` and ``command``.
+
+    Example:
+        >>> import tempfile
+        >>> from maif.envs.grid import parse_map
+        >>> from maif.data import make_instance_set
+        >>> from maif.data.solutions import METRIC_COLUMNS
+        >>> tmp = tempfile.TemporaryDirectory()
+        >>> origin = {"machine": "box", "revision": "abc", "workers": 1, "command": "cmd"}
+        >>> cache = ResultsCache(tmp.name, origin)
+        >>> td = make_instance_set(**parse_map("a.A"))
+        >>> key = cache.key("swarm", {"w": 1.0, "time_limit_s": 60.0}, td, "tiny")
+        >>> cache.load(key) is None
+        True
+        >>> row = {c: 1.0 for c in METRIC_COLUMNS}
+        >>> path = cache.store(key, {"rows": [row], "statuses": {"solved": 1}, "wall_s": 0.1})
+        >>> entry = cache.load(key)
+        >>> entry["result"]["statuses"], entry["measured"]["machine"]
+        ({'solved': 1}, 'box')
+        >>> cache.load(cache.key("swarm", {"w": 1.0, "time_limit_s": 30.0}, td, "tiny")) is None
+        True
+        >>> tmp.cleanup()
+    """
+
+    def __init__(self, directory: str | Path, origin: dict) -> None:
+        self.directory = Path(directory)
+        self.origin = dict(origin)
+        self._sources: dict[tuple[str, ...], str] = {}
+
+    def key(self, name: str, opts: dict, td, set_name: str) -> dict:
+        """The key of solver ``name`` with options ``opts`` on the set ``td`` named
+        ``set_name``, as a file holds it (JSON values)."""
+        from maif.evaluation.journal import instance_set_digest
+
+        options = dict(opts)
+        if options.get("checkpoint") is not None:
+            options["checkpoint"] = "sha256:" + file_sha256(options["checkpoint"])
+        parts = ROW_SOURCES.get(name, PLANNER_SOURCES)
+        if parts not in self._sources:
+            self._sources[parts] = source_digest(parts)
+        key = {
+            "format": RESULTS_CACHE_FORMAT,
+            "solver": name,
+            "options": options,
+            "instances": {
+                "name": set_name,
+                "num": int(td.batch_size[0]),
+                "sha256": instance_set_digest(td),
+            },
+            "sources": {"files": list(parts), "sha256": self._sources[parts]},
+        }
+        return json.loads(json.dumps(key))
+
+    def path(self, key: dict) -> Path:
+        """The file of ``key``: ``<solver>_<set name>_<hash of the key>.json``."""
+        digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()
+        stem = re.sub(r"[^A-Za-z0-9_.=-]", "_", f"{key['solver']}_{key['instances']['name']}")
+        return self.directory / f"{stem}_{digest[:16]}.json"
+
+    def load(self, key: dict) -> dict | None:
+        """The entry stored under ``key`` (``key``, ``measured``, ``result``), or ``None`` when
+        there is none or it is unusable (then with a warning naming the file)."""
+        path = self.path(key)
+        if not path.exists():
+            return None
+        try:
+            entry = json.loads(path.read_text())
+        except (OSError, ValueError) as err:
+            problem = f"{type(err).__name__}: {err}"
+        else:
+            problem = _entry_problem(entry, key)
+        if problem is not None:
+            log.warning(
+                "results cache file %s is unusable (%s); recomputing its row", path, problem
+            )
+            return None
+        return entry
+
+    def store(self, key: dict, result: dict) -> Path:
+        """Write ``result`` (``rows``, ``statuses``, ``wall_s``, optionally
+        ``network_preference``) under ``key`` with the origin and the time; returns the file."""
+        measured = {"time": datetime.now().astimezone().isoformat(timespec="seconds")}
+        entry = {
+            "format": RESULTS_CACHE_FORMAT,
+            "key": key,
+            "measured": {**measured, **self.origin},
+            "result": result,
+        }
+        path = self.path(key)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+        tmp.write_text(json.dumps(entry, indent=1))
+        os.replace(tmp, path)
+        return path
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
+
+
+def _entry_problem(entry, key: dict) -> str | None:
+    """What is wrong with a results cache entry read back for ``key`` (``None``: nothing)."""
+    from maif.data.solutions import METRIC_COLUMNS
+
+    if not isinstance(entry, dict):
+        return "not a JSON object"
+    if entry.get("format") != RESULTS_CACHE_FORMAT:
+        return f"format {entry.get('format')!r}, expected {RESULTS_CACHE_FORMAT}"
+    if entry.get("key") != key:
+        return "its key is not the key of the row it is named for"
+    measured, result = entry.get("measured"), entry.get("result")
+    if not isinstance(measured, dict) or not all(
+        isinstance(measured.get(k), str) for k in ("time", "machine", "revision")
+    ):
+        return "no 'measured' time, machine and revision"
+    if not isinstance(result, dict):
+        return "no 'result' object"
+    rows, statuses, num = result.get("rows"), result.get("statuses"), key["instances"]["num"]
+    if not isinstance(rows, list) or len(rows) != num:
+        return f"'rows' is not a list of {num} per-instance rows"
+    for n, row in enumerate(rows):
+        if not isinstance(row, dict) or not all(_is_number(row.get(c)) for c in METRIC_COLUMNS):
+            return f"row {n} lacks a number in one of the columns {list(METRIC_COLUMNS)}"
+    if (
+        not isinstance(statuses, dict)
+        or not all(isinstance(v, int) and v >= 0 for v in statuses.values())
+        or sum(statuses.values()) != num
+    ):
+        return f"'statuses' does not count the {num} instances"
+    if not _is_number(result.get("wall_s")):
+        return "no number 'wall_s'"
+    pref = result.get("network_preference")
+    if pref is not None and not _is_number(pref):
+        return f"'network_preference' {pref!r} is not a number"
+    return None
+
+
 # ------------------------------------------------------------------------------ evaluation
+
+
+def row_record(
+    name: str,
+    param: float,
+    rows: list[dict],
+    statuses: dict,
+    wall_s: float,
+    option: str | None = None,
+    extra: dict | None = None,
+    network_preference: float | None = None,
+) -> dict:
+    """The record of one row (solver, param, summary with CIs, per-instance rows, ...), from
+    its per-instance rows: the same for a computed row and one loaded from the cache."""
+    from maif.data.solutions import summarize
+
+    summary = summarize(rows)
+    summary["statuses"] = dict(statuses)
+    summary["wall_s"] = wall_s
+    summary["ci"] = confidence_intervals(rows)
+    out = {"solver": name, "param": param, "summary": summary, "rows": rows}
+    if option is not None:
+        out["option"] = option
+        out["network_preference"] = network_preference
+    if extra:
+        out["solver_options"] = dict(extra)
+    return out
+
+
+def _log_row(record: dict, extra: dict | None, prefix: str = "", suffix: str = "") -> None:
+    summary = record["summary"]
+    log.info(
+        "%s%s%s %s=%g on %d: success %.2f, makespan %s, F_avg %s (%.1f s)%s",
+        prefix,
+        record["solver"],
+        "".join(f" {k}={v}" for k, v in (extra or {}).items()),
+        PARAM_LABEL[record["solver"]],
+        record["param"],
+        summary["num_instances"],
+        summary["success_rate"],
+        fmt(summary["makespan"]),
+        fmt(summary["F_avg"]),
+        summary["wall_s"],
+        suffix,
+    )
 
 
 def evaluate(
@@ -396,12 +702,20 @@ def evaluate(
     args,
     option: str | None = None,
     extra: dict | None = None,
+    set_name: str | None = None,
 ) -> dict:
     """Run one solver at one parameter value on a set; the summary plus the per-instance rows.
 
     ``option`` names the solver option the value goes to (default :data:`PARAM`'s; Table I
     also runs MFC-EQ with ``mix_lambda``); ``extra`` holds further solver options (the
     shielded row's ``shield``), kept in the record as ``solver_options``.
+
+    With a :class:`ResultsCache` in ``args.row_cache`` (``set_name`` then names the set ``td``
+    in its key), a row stored there is loaded instead of computed, and its record carries
+    ``cached`` (the file and where and when the row was measured); a computed row is stored.
+
+    Raises:
+        ValueError: a results cache without ``set_name``.
     """
     from maif.evaluation.runner import run_solver
     from maif.evaluation.solvers import make_solver
@@ -413,30 +727,39 @@ def evaluate(
         )
     else:
         opts["time_limit_s"] = args.time_limit
+    cache = getattr(args, "row_cache", None)
+    if cache is not None:
+        if set_name is None:
+            raise ValueError(f"evaluate {name!r}: a results cache needs set_name (got None)")
+        key = cache.key(name, opts, td, set_name)
+        entry = cache.load(key)
+        if entry is not None:
+            result, measured = entry["result"], entry["measured"]
+            out = row_record(
+                name,
+                param,
+                result["rows"],
+                result["statuses"],
+                result["wall_s"],
+                option,
+                extra,
+                result.get("network_preference"),
+            )
+            out["cached"] = {"file": display_path(cache.path(key)), **measured}
+            _log_row(out, extra, "cached: ", f" measured {measured['time']}")
+            return out
     solver = make_solver(name, **opts)
     t0 = time.perf_counter()
     res = run_solver(solver, td, workers=args.workers, progress=False)
-    summary = res.summary
-    summary["wall_s"] = time.perf_counter() - t0
-    summary["ci"] = confidence_intervals(res.rows)
-    log.info(
-        "%s%s %s=%g on %d: success %.2f, makespan %s, F_avg %s (%.1f s)",
-        name,
-        "".join(f" {k}={v}" for k, v in (extra or {}).items()),
-        PARAM_LABEL[name],
-        param,
-        td.shape[0],
-        summary["success_rate"],
-        fmt(summary["makespan"]),
-        fmt(summary["F_avg"]),
-        summary["wall_s"],
-    )
-    out = {"solver": name, "param": param, "summary": summary, "rows": res.rows}
-    if option is not None:
-        out["option"] = option
-        out["network_preference"] = getattr(solver, "preference", None)
-    if extra:
-        out["solver_options"] = dict(extra)
+    wall_s = time.perf_counter() - t0
+    pref = getattr(solver, "preference", None) if option is not None else None
+    out = row_record(name, param, res.rows, res.statuses, wall_s, option, extra, pref)
+    _log_row(out, extra)
+    if cache is not None:
+        result = {"rows": res.rows, "statuses": dict(res.statuses), "wall_s": wall_s}
+        if option is not None:
+            result["network_preference"] = pref
+        cache.store(key, result)
     return out
 
 
@@ -594,6 +917,61 @@ def header(title: str, args, num: int, instances: str | None = None) -> list[str
     return lines
 
 
+def row_label(record: dict) -> str:
+    """A row of a result file in words: its setting key (if any), solver and parameter.
+
+    Example:
+        >>> row_label({"key": "(32, 10)", "row": "mfceq_shield", "solver": "mfceq", "param": 0.5})
+        '(32, 10) MFC-EQ + CS-PIBT shield (lam 0.5)'
+        >>> row_label({"solver": "swarm", "param": 1.1})
+        'SWARM (w 1.1)'
+    """
+    row = record.get("row", record["solver"])
+    label = f"{LABEL[row]} ({row_param(record, PARAM_LABEL[row])})"
+    return f"{record['key']} {label}" if "key" in record else label
+
+
+def cache_note(records: list[dict]) -> list[str]:
+    """The paragraph of a result file that names its rows loaded from the results cache, and
+    where and when each was measured (nothing when no row was).
+
+    Example:
+        >>> measured = {"file": "f.json", "time": "2025-01-02T03:04Z", "machine": "box",
+        ...             "revision": "abc", "workers": 2, "command": "cmd"}
+        >>> note = cache_note([{"solver": "swarm", "param": 1.0, "cached": measured},
+        ...                    {"solver": "spp", "param": 0.5}])
+        >>> note[1][:47]
+        '**1 of the 2 rows came from the results cache**'
+        >>> note[3]
+        '- measured on box, maif revision abc, 2 worker(s): SWARM (w 1) at 2025-01-02T03:04Z.'
+        >>> cache_note([{"solver": "spp", "param": 0.5}])
+        []
+    """
+    hits = [r for r in records if "cached" in r]
+    if not hits:
+        return []
+    origins: dict[tuple, list[str]] = {}
+    for r in hits:
+        m = r["cached"]
+        where = (m["machine"], m["revision"], m.get("workers", "?"))
+        origins.setdefault(where, []).append(f"{row_label(r)} at {m['time']}")
+    lines = [
+        "",
+        f"**{len(hits)} of the {len(records)} rows came from the results cache** "
+        "(`--results-cache`, one file per row; `--no-results-cache` recomputes every row): this "
+        "run loaded them instead of computing them, so their numbers, and their runtime "
+        "column, are those of the run that measured them:",
+        "",
+    ]
+    lines += [
+        f"- measured on {machine}, maif revision {rev}, {workers} worker(s): "
+        + "; ".join(rows)
+        + "."
+        for (machine, rev, workers), rows in origins.items()
+    ]
+    return lines
+
+
 # ------------------------------------------------------------------------------ groups
 
 
@@ -669,13 +1047,14 @@ def table1_body(
 def run_table1(args, records: list[dict]) -> tuple[list[str], dict]:
     setting = Setting(48, 9, 16)
     td = instance_set(setting, args.num, args.seed, args.cache)
+    set_name = setting.cache_name(args.num, args.seed)
     res, mixed = [], []
     for lam in MIX_LAMBDAS:
-        r = evaluate("mfceq", lam, td, args)
+        r = evaluate("mfceq", lam, td, args, set_name=set_name)
         records.append({"group": "table1", "setting": asdict(setting), **r})
         res.append(r)
     for lam in MIX_LAMBDAS:
-        r = evaluate("mfceq", lam, td, args, option="mix_lambda")
+        r = evaluate("mfceq", lam, td, args, option="mix_lambda", set_name=set_name)
         records.append({"group": "table1", "setting": asdict(setting), **r})
         mixed.append(r)
     body, _ = table1_body([r["summary"] for r in res])
@@ -766,9 +1145,12 @@ def run_table(group: str, args, records: list[dict]) -> tuple[list[str], dict]:
     shielded = False
     for key, setting in items:
         td = instance_set(setting, args.num, args.seed, args.cache)
+        set_name = setting.cache_name(args.num, args.seed)
         for row, name, param, extra in table_rows(group, setting):
             option = args.mfceq_option if name == "mfceq" else None
-            r = evaluate(name, param, td, args, option=option, extra=extra or None)
+            r = evaluate(
+                name, param, td, args, option=option, extra=extra or None, set_name=set_name
+            )
             records.append(
                 {"group": group, "setting": asdict(setting), "key": str(key), "row": row, **r}
             )
@@ -812,13 +1194,14 @@ def run_fig4(group: str, args, records: list[dict]) -> tuple[list[str], dict]:
     setting = Setting(20, 3, 3, density=0.15) if small else Setting(32, 9, 20)
     num = min(args.num, args.jsa_num) if small else args.num
     td = instance_set(setting, num, args.seed, args.cache)
+    set_name = setting.cache_name(num, args.seed)
     sweeps = {k: args.sweep.get(k, v) for k, v in SWEEPS[group].items()}
     sweeps = {k: v for k, v in sweeps.items() if v}  # `--sweep NAME=` drops a solver
     series: dict[str, list[tuple[float, dict]]] = {}
     rows = []
     for name, values in sweeps.items():
         for param in values:
-            r = evaluate(name, param, td, args)
+            r = evaluate(name, param, td, args, set_name=set_name)
             records.append({"group": group, "setting": asdict(setting), **r})
             series.setdefault(name, []).append((param, r["summary"]))
             rows.append(
@@ -881,17 +1264,37 @@ def movingai_instances(args) -> tuple[object, str]:
     return td, text
 
 
+def movingai_set_name(args) -> str:
+    """The name of the ``movingai`` group's instance set in the results cache key: the cache
+    name of the generated set, or ``movingai_<map>_n<files>_M10`` for MovingAI files.
+
+    Example:
+        >>> args = argparse.Namespace(movingai_map=None, num=5, seed=1)
+        >>> movingai_set_name(args)
+        'L32_scattered_M10_d0.1_n5_s1'
+        >>> args.movingai_map, args.movingai_scen = Path("random-32-32-10.map"), ["a", "b"]
+        >>> movingai_set_name(args)
+        'movingai_random-32-32-10_n2_M10'
+    """
+    M = MOVINGAI_SETTING.num_agents
+    if args.movingai_map is None:
+        return MOVINGAI_SETTING.cache_name(args.num, args.seed)
+    n = len(list(args.movingai_scen)[: args.num])
+    return f"movingai_{Path(args.movingai_map).stem}_n{n}_M{M}"
+
+
 def run_movingai(args, records: list[dict]) -> tuple[list[str], dict]:
     from maif.metrics import formation_deviation
 
     td, source = movingai_instances(args)
+    set_name = movingai_set_name(args)
     n, M = td["starts"].shape[:2]
     H, W = td["grid"].shape[-2:]
     F0 = sum(float(formation_deviation(td["starts"][i], td["goals"][i])) for i in range(n)) / n
     key = f"{H}x{W}, M={M}"
     rows, points, mfceq = [], [], None
     for name, param in TABLE_SOLVERS:
-        r = evaluate(name, param, td, args)
+        r = evaluate(name, param, td, args, set_name=set_name)
         records.append({"group": "movingai", "key": key, **r})
         rows.append(
             [key, f"{LABEL[name]} ({PARAM_LABEL[name]} {param:g})", *ours_cells(r["summary"])]
@@ -1161,6 +1564,17 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output directory")
     p.add_argument("--cache", type=Path, default=DEFAULT_CACHE, help="instance-set cache")
+    p.add_argument(
+        "--results-cache",
+        type=Path,
+        default=DEFAULT_RESULTS_CACHE,
+        help="per-row results cache (benchmarks/.cache/results)",
+    )
+    p.add_argument(
+        "--no-results-cache",
+        action="store_true",
+        help="compute every row; read and write no results cache",
+    )
     p.add_argument("--json", type=Path, default=None, help="also dump every raw result here")
     args = p.parse_args(argv)
     try:
@@ -1174,6 +1588,8 @@ def main(argv: list[str] | None = None) -> int:
         args.time_limit = 60.0 if args.quick else 300.0
     if min(args.num, args.jsa_num, args.workers) < 1:
         p.error("--num, --jsa-num and --workers must be >= 1")
+    if args.results_cache.exists() and not args.results_cache.is_dir():
+        p.error(f"--results-cache {args.results_cache} is not a directory")
     if (args.movingai_map is None) != (not args.movingai_scen):
         p.error("--movingai-map and --movingai-scen go together")
     ckpt = args.checkpoint or PACKAGED_CHECKPOINT
@@ -1198,12 +1614,26 @@ def main(argv: list[str] | None = None) -> int:
     )
     args.machine = machine()
     args.revision = git_revision()
+    args.row_cache = (
+        None
+        if args.no_results_cache
+        else ResultsCache(
+            args.results_cache,
+            origin={
+                "machine": args.machine,
+                "revision": args.revision,
+                "workers": args.workers,
+                "command": args.command,
+            },
+        )
+    )
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", stream=sys.stderr)
     args.out.mkdir(parents=True, exist_ok=True)
     records: list[dict] = []
     t_all = time.perf_counter()
     for group in groups:
         t0 = time.perf_counter()
+        first = len(records)
         log.info("group %s", group)
         if group == "table1":
             lines, spec = run_table1(args, records)
@@ -1213,6 +1643,7 @@ def main(argv: list[str] | None = None) -> int:
             lines, spec = run_movingai(args, records)
         else:
             lines, spec = run_fig4(group, args, records)
+        lines += cache_note(records[first:])
         lines += ["", f"Wall time of this group: {time.perf_counter() - t0:.0f} s.", ""]
         md = args.out / f"paper_{group}.md"
         md.write_text("\n".join(lines))
