@@ -86,7 +86,7 @@ def test_fig4_small_end_to_end_with_a_tiny_model(tmp_path):
     args = ["--groups", "fig4_small", "--num", "2", "--workers", "1", "--checkpoint", str(run)]
     args += ["--sweep", "mfceq=0.1,0.9", "--sweep", "spp=0.5", "--sweep", "swarm=1.0"]
     args += ["--sweep", "jsa=1.0", "--out", str(out), "--cache", str(tmp_path / "cache")]
-    assert pt.main([*args, "--json", str(raw)]) == 0
+    assert pt.main([*args, "--json", str(raw), "--results-cache", str(tmp_path / "rc")]) == 0
 
     assert sorted(p.name for p in out.iterdir()) == ["paper_fig4_small.md", "paper_fig4_small.png"]
     assert (out / "paper_fig4_small.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -124,6 +124,7 @@ def test_fig4_small_end_to_end_with_a_tiny_model(tmp_path):
         ("jsa", 1.0),
     ]
     assert all(len(r["rows"]) == 2 and r["summary"]["num_instances"] == 2 for r in records)
+    assert len(list((tmp_path / "rc").iterdir())) == 5  # a results cache file per row
 
 
 def test_scattered_setting_runs_maif_generate_layout_scattered(tmp_path):
@@ -173,6 +174,7 @@ def test_movingai_files_go_together(tmp_path, capsys):
 def test_movingai_group_end_to_end_with_the_shipped_model(tmp_path):
     out, cache = tmp_path / "results", tmp_path / "cache"
     args = ["--groups", "movingai", "--num", "2", "--workers", "1", "--time-limit", "60"]
+    args += ["--results-cache", str(tmp_path / "rc")]
     assert pt.main([*args, "--out", str(out), "--cache", str(cache)]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["paper_movingai.md", "paper_movingai.png"]
     (cached,) = cache.iterdir()
@@ -220,6 +222,7 @@ def test_table2_shielded_row_end_to_end(tmp_path, monkeypatch):
     out, raw = tmp_path / "results", tmp_path / "raw.json"
     args = ["--groups", "table2", "--num", "2", "--workers", "1", "--out", str(out)]
     args += ["--mfceq-option", "preference"]  # the raw omega(0.5), labelled "lam 0.5"
+    args += ["--results-cache", str(tmp_path / "rc")]
     assert pt.main([*args, "--cache", str(tmp_path / "cache"), "--json", str(raw)]) == 0
     md = (out / "paper_table2.md").read_text()
     assert "**MFC-EQ + CS-PIBT shield** (beyond the paper; issue 15)" in md
@@ -236,6 +239,7 @@ def test_table2_shielded_row_end_to_end(tmp_path, monkeypatch):
         ("mfceq", "mfceq", None),
         ("mfceq_shield", "mfceq", {"shield": "pibt"}),
     ]
+    assert len(list((tmp_path / "rc").iterdir())) == 2  # a cache file per row
     assert (out / "paper_table2.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -247,7 +251,7 @@ def test_tables_run_mfceq_with_mix_lambda_by_default(tmp_path, monkeypatch):
     monkeypatch.setattr(pt, "instance_set", lambda *a, **k: None)
     seen = []
 
-    def fake(name, param, td, args, option=None, extra=None):
+    def fake(name, param, td, args, option=None, extra=None, set_name=None):
         seen.append((name, option))
         summary = {"success_rate": 1.0, "makespan": 50.0, "F_avg": 10.0, "runtime_s": 0.1}
         summary.update({f"MIX({x})": 30.0 for x in pt.MIX_LAMBDAS})
