@@ -42,11 +42,11 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import torch
-from tensordict import TensorDict
+from tensordict import TensorDict, TensorDictBase
 
 from maif.envs.bitbfs import reachable
 
-__all__ = ["LAYOUTS", "InstanceGenerator", "instance_seed"]
+__all__ = ["LAYOUTS", "InstanceGenerator", "instance_seed", "pad_grids"]
 
 logger = logging.getLogger(__name__)
 
@@ -75,6 +75,37 @@ def instance_seed(seed: int, index: int) -> int:
     """
     digest = hashlib.blake2b(f"maif:{int(seed)}:{int(index)}".encode(), digest_size=8).digest()
     return int.from_bytes(digest, "little") >> 1
+
+
+def pad_grids(instances: TensorDictBase, size: int | tuple[int, int]) -> TensorDictBase:
+    """The instances with their grids padded to ``size`` by obstacles at the bottom and right.
+
+    Padding changes nothing: outside the map counts as obstacle everywhere in maif. Returns a
+    new tensordict (the same tensors but the grid); ``instances`` is not modified, and is
+    returned as is when its grids already have that size.
+
+    Args:
+        instances: an instance set (``grid [N, h, w]``).
+        size: ``H`` or ``(H, W)``, at least ``(h, w)``.
+
+    Example:
+        >>> gen = InstanceGenerator(map_size=8, formation_size=3, num_agents=2, seed=0)
+        >>> td = pad_grids(gen.sample(2), 10)
+        >>> td["grid"].shape, bool(td["grid"][:, 8:].all() and td["grid"][:, :, 8:].all())
+        (torch.Size([2, 10, 10]), True)
+    """
+    H, W = (size, size) if isinstance(size, int) else (int(size[0]), int(size[1]))
+    grid = instances["grid"]
+    h, w = grid.shape[-2:]
+    if (h, w) == (H, W):
+        return instances
+    if h > H or w > W:
+        raise ValueError(f"cannot pad {h}x{w} grids to the smaller size {H}x{W}")
+    padded = torch.ones(*grid.shape[:-2], H, W, dtype=torch.bool, device=grid.device)
+    padded[..., :h, :w] = grid
+    out = instances.copy()  # shallow: the other entries are shared, the caller's td unchanged
+    out.set("grid", padded)
+    return out
 
 
 def _canvas(L: torch.Tensor):
@@ -249,12 +280,8 @@ class InstanceGenerator:
                 parts.append(self.sample(1))
         finally:
             self.rng.set_state(saved)
-        H = max(p["grid"].shape[-1] for p in parts)
-        if any(p["grid"].shape[-1] != H for p in parts):  # map-size ranges: pad like sample
-            for p in parts:
-                pad = H - p["grid"].shape[-1]
-                p["grid"] = torch.nn.functional.pad(p["grid"], (0, pad, 0, pad), value=True)
-        return torch.cat(parts)
+        H = max(p["grid"].shape[-1] for p in parts)  # map-size ranges: pad like sample
+        return torch.cat([pad_grids(p, H) for p in parts])
 
     def sample(self, n: int, num_agents: int | None = None) -> TensorDict:
         """Sample ``n`` instances (all with the same ``M``)."""
