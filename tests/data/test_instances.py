@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 from tensordict import TensorDict
 
 from maif.cli import main
-from maif.data import load_instances, save_instances
+from maif.data import load_instances, make_instance_set, save_instances, validate_instances
 from maif.envs import InstanceGenerator
+from maif.envs.grid import parse_map
 
 
 def test_round_trip_with_plain_tensordict(tmp_path):
@@ -87,3 +89,18 @@ def test_generate_cli_scattered_layout(tmp_path, capsys):
     assert main(["generate", "map_size=12", "agents=4", "num=1", f"out={tmp_path / 'd'}"]) == 2
     assert "needs formation_size=..." in capsys.readouterr().err  # the paper layout needs it
     assert not (tmp_path / "c").exists() and not (tmp_path / "d").exists()
+
+
+def test_switch_step_zero_marks_an_instance_without_a_switch(tmp_path):
+    """A mixed set (InstanceMixture) holds static instances beside dynamic ones as
+    goals_switch = goals, switch_step = 0; any other switch_step 0 (or a negative) is refused."""
+    a = parse_map("a.A.")
+    td = make_instance_set(**a, goals_switch=a["goals"], switch_step=0)
+    assert (load_instances(save_instances(td, tmp_path / "set")) == td).all()
+    moved = td.clone()
+    moved["goals_switch"] = torch.tensor([[[0, 3]]])
+    with pytest.raises(ValueError, match=r"instance 0: switch_step 0 means no switch, but its"):
+        validate_instances(moved)
+    moved["switch_step"] = torch.tensor([-1])
+    with pytest.raises(ValueError, match=r"values >= 1 \(or 0: no switch\), got \[-1\]"):
+        validate_instances(moved)

@@ -116,7 +116,9 @@ def validate_instances(td: TensorDict) -> None:
 
     Checks keys, dtypes and shapes; starts and goals on the map, on free cells and distinct;
     every goal reachable from its start; for dynamic instances, every switched goal reachable
-    from the first goal and ``switch_step >= 1``.
+    from the first goal and ``switch_step >= 1``, or ``switch_step = 0`` with
+    ``goals_switch = goals``: an instance without a switch in a set with dynamic ones (as
+    :class:`maif.envs.InstanceMixture` writes them; ``MAiFEnv`` never switches it).
     """
     missing = [k for k in _REQUIRED if k not in td.keys()]
     if missing:
@@ -147,8 +149,19 @@ def validate_instances(td: TensorDict) -> None:
         _check_cells("switched goal", td["goals_switch"], grid)
         _check_reachable("switched goal", grid, goals, td["goals_switch"])
         step = td["switch_step"]
-        if step.shape != (N,) or (step < 1).any():
-            raise ValueError(f"switch_step must be [N] with values >= 1, got {step.tolist()}")
+        if step.shape != (N,) or (step < 0).any():
+            raise ValueError(
+                f"switch_step must be [N] with values >= 1 (or 0: no switch), got {step.tolist()}"
+            )
+        # switch_step 0 marks a static instance in a set with dynamic ones (an InstanceMixture)
+        moved = (td["goals_switch"] != goals).flatten(1).any(1) & (step == 0)
+        if moved.any():
+            n = int(moved.nonzero()[0])
+            raise ValueError(
+                f"instance {n}: switch_step 0 means no switch, but its goals_switch "
+                f"{td['goals_switch'][n].tolist()} differ from its goals {goals[n].tolist()}: "
+                "give a switch_step >= 1, or goals_switch = goals"
+            )
 
 
 def save_instances(td: TensorDict, path: str | Path) -> Path:

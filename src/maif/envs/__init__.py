@@ -1,4 +1,5 @@
-"""The MAiF environment: instance generation, BFS maps, dynamics, ``MAiFEnv`` and transforms."""
+"""The MAiF environment: instance generation (and mixtures), BFS maps, dynamics, ``MAiFEnv``
+and transforms."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from maif.envs.generator import InstanceGenerator
 from maif.envs.grid import instances_from_maps, parse_actions, parse_map, render_map
 from maif.envs.gym_view import MAiFGymEnv, register_envs
 from maif.envs.maif_env import MAiFEnv
+from maif.envs.mixture import InstanceMixture
 from maif.envs.render import render_env, render_frame, rollout_frames
 from maif.envs.transforms import (
     PreferenceTransform,
@@ -20,6 +22,7 @@ from maif.envs.transforms import (
 __all__ = [
     "ACTION_DELTAS",
     "InstanceGenerator",
+    "InstanceMixture",
     "MAiFEnv",
     "MAiFGymEnv",
     "PreferenceTransform",

@@ -7,7 +7,8 @@ Batch ``[B]`` of environments, each with a group ``"agents"`` of ``M`` agents (b
   ``b`` takes instance ``b``; each later reset of an env takes the next instance not yet used,
   wrapping around. :attr:`MAiFEnv.instance_index` says which instance each env is playing.
 * **sampled** — ``MAiFEnv(generator=InstanceGenerator(...), batch_size=[B])``: every reset
-  draws fresh instances from the generator.
+  draws fresh instances from the generator (or from an :class:`~maif.envs.InstanceMixture` of
+  generators: maps of several sizes, layouts, static and dynamic formations in one batch).
 
 Partial resets go through ``"_reset"`` (a ``[B, 1]`` bool mask), as TorchRL's collectors send
 them; partial steps through ``"_step"`` (a ``[B, 1]`` bool mask, TorchRL's partial-step entry):
@@ -37,7 +38,8 @@ from torchrl.envs import EnvBase
 
 from maif.data.instances import load_instances, validate_instances
 from maif.envs.dynamics import WAIT, resolve_moves
-from maif.envs.generator import InstanceGenerator
+from maif.envs.generator import InstanceGenerator, pad_grids
+from maif.envs.mixture import InstanceMixture
 from maif.envs.observation import (
     NUM_CHANNELS,
     field_of_view,
@@ -87,8 +89,10 @@ class MAiFEnv(EnvBase):
     Args:
         instances: an instance set (``TensorDict [N]``) or a directory written by
             :func:`maif.data.save_instances`. Exclusive with ``generator``.
-        generator: an :class:`~maif.envs.InstanceGenerator` with a fixed agent count (or pass
-            ``num_agents``).
+        generator: an :class:`~maif.envs.InstanceGenerator` or
+            :class:`~maif.envs.InstanceMixture` with a fixed agent count (or pass
+            ``num_agents``). The env's map is its largest (``max_map_size``); smaller grids are
+            padded with obstacles.
         batch_size: ``[B]`` (or an int).
         num_agents: agent count in sampled mode when the generator has a range (an int in
             that range); in instance-set mode it must equal the set's agent count.
@@ -132,7 +136,7 @@ class MAiFEnv(EnvBase):
         self,
         instances: TensorDictBase | str | Path | None = None,
         *,
-        generator: InstanceGenerator | None = None,
+        generator: InstanceGenerator | InstanceMixture | None = None,
         batch_size: torch.Size | list[int] | int = (1,),
         num_agents: int | None = None,
         fov: int = _DEFAULT_FOV,
@@ -341,12 +345,7 @@ class MAiFEnv(EnvBase):
             self.instance_index[envs] = ids
             return self.instances[ids]
         td = self.generator.sample(k, num_agents=self.num_agents).to(self.device)
-        h, w = td["grid"].shape[-2:]
-        if (h, w) != (self.H, self.W):
-            grid = torch.ones(k, self.H, self.W, dtype=torch.bool, device=self.device)
-            grid[:, :h, :w] = td["grid"]
-            td.set("grid", grid)  # padding with obstacles changes nothing
-        return td
+        return pad_grids(td, (self.H, self.W))  # padding with obstacles changes nothing
 
     def _load(self, envs: torch.Tensor, inst: TensorDictBase) -> None:
         p = self._pad
