@@ -258,8 +258,8 @@ def test_training_on_a_scattered_level(tmp_path, monkeypatch):
     made = []  # the layout of every generator the trainer builds (collectors and evaluation)
     make_generator = builders.make_generator
 
-    def recording(env, map_size, num_agents, seed, layout="paper"):
-        gen = make_generator(env, map_size, num_agents, seed, layout)
+    def recording(env, map_size, num_agents, seed, layout="paper", **level):
+        gen = make_generator(env, map_size, num_agents, seed, layout, **level)
         made.append((gen.layout, gen.formation_size))
         return gen
 

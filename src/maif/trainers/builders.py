@@ -17,6 +17,7 @@ from __future__ import annotations
 import functools
 import logging
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
@@ -32,11 +33,13 @@ from torchrl.objectives import SoftUpdate
 
 from maif.envs import (
     InstanceGenerator,
+    InstanceMixture,
     MAiFEnv,
     PreferenceTransform,
     ProgressBonus,
     ShortestPathShaping,
 )
+from maif.envs.mixture import component_seed
 from maif.modules import (
     MFQNetwork,
     MFQStateEncoder,
@@ -53,6 +56,7 @@ from maif.trainers.config import (
     CollectorConfig,
     EnvConfig,
     ExplorationConfig,
+    LevelConfig,
     LossConfig,
     ModelConfig,
     OptimConfig,
@@ -103,46 +107,81 @@ def prefer_workqueue_threads() -> str | None:
 
 
 def make_generator(
-    env: EnvConfig, map_size: int, num_agents: int, seed: int, layout: str = "paper"
-) -> InstanceGenerator:
-    """The instance generator of a curriculum level.
+    env: EnvConfig,
+    map_size: int | Sequence[int],
+    num_agents: int,
+    seed: int,
+    layout: str | Sequence[str] = "paper",
+    dynamic: float = 0.0,
+    switch_step: int = 30,
+) -> InstanceGenerator | InstanceMixture:
+    """The instance generator of a curriculum level (the fields of
+    :class:`~maif.trainers.config.LevelConfig`).
 
     ``env.formation_size`` is the ``f`` of the paper layout; a scattered level has none, so it
-    is not passed there.
+    is not passed there. A level of one component (one map size, one layout, ``dynamic`` 0 or
+    1) is that :class:`~maif.envs.InstanceGenerator`, seeded with ``seed``: a plain level
+    samples exactly the instances it sampled before mixtures existed. Otherwise it is an
+    :class:`~maif.envs.InstanceMixture` of one generator per component
+    (:meth:`LevelConfig.components <maif.trainers.config.LevelConfig.components>`: every
+    ``(map_size, layout)`` pair equally often, split ``1 - dynamic : dynamic`` into static and
+    dynamic formations) with those weights, seeded with ``seed``.
+
+    Raises:
+        ValueError: a bad level (:class:`~maif.trainers.config.LevelConfig` names the field).
 
     Example:
         >>> from maif.trainers.config import EnvConfig
         >>> gen = make_generator(EnvConfig(), 32, 10, seed=0, layout="scattered")
         >>> gen.layout, gen.formation_size
         ('scattered', None)
+        >>> mix = make_generator(EnvConfig(), [32, 48], 10, seed=0, dynamic=0.25)
+        >>> mix.max_map_size, mix.dynamic, mix.weights.tolist()
+        (48, True, [0.375, 0.125, 0.375, 0.125])
     """
-    return InstanceGenerator(
-        map_size=map_size,
-        formation_size=env.formation_size if layout == "paper" else None,
-        num_agents=num_agents,
-        density=env.density,
-        seed=seed,
-        layout=layout,
-    )
+    level = LevelConfig(map_size, num_agents, layout, dynamic, switch_step)
+    parts = level.components()
+
+    def one(size: int, lay: str, dyn: bool, gen_seed: int) -> InstanceGenerator:
+        return InstanceGenerator(
+            map_size=size,
+            formation_size=env.formation_size if lay == "paper" else None,
+            num_agents=num_agents,
+            density=env.density,
+            dynamic=dyn,
+            switch_step=switch_step,
+            seed=gen_seed,
+            layout=lay,
+        )
+
+    if len(parts) == 1:
+        size, lay, dyn, _ = parts[0]
+        return one(size, lay, dyn, seed)
+    gens = [
+        one(size, lay, dyn, component_seed(seed, k)) for k, (size, lay, dyn, _) in enumerate(parts)
+    ]
+    return InstanceMixture(gens, weights=[w for *_, w in parts], seed=seed)
 
 
 def make_env(
     env: EnvConfig,
-    map_size: int,
+    map_size: int | Sequence[int],
     num_agents: int,
     seed: int,
     preference: float | None = None,
     device: str = "cpu",
     gamma: float | None = None,
-    layout: str = "paper",
+    layout: str | Sequence[str] = "paper",
     start_frames: int = 0,
     frame_scale: int = 1,
+    dynamic: float = 0.0,
+    switch_step: int = 30,
 ) -> EnvBase:
     """A sampled-mode ``MAiFEnv`` with a ``PreferenceTransform`` (module level: picklable).
 
     Args:
         env: the environment config.
-        map_size, num_agents: the curriculum level.
+        map_size, num_agents: the curriculum level (``map_size`` may be a list of sizes).
         seed: seeds the instance generator and the preference sampler.
         preference: a fixed ``lam`` (default: ``env.preference``; ``None`` samples it).
         device: env device.
@@ -150,10 +189,14 @@ def make_env(
             ``env.shaping_kind="potential"`` (potential-based shaping must use it).
         start_frames, frame_scale: the preference curriculum's position and frames per frame
             this env steps (:func:`make_preference`).
-        layout: the level's instance layout (:func:`make_generator`).
+        layout, dynamic, switch_step: the rest of the level (:func:`make_generator`): its
+            instance layout (or layouts), share of dynamic formations and their switch step.
+            The env's map is the level's largest; every batch mixes the level's components.
     """
     prefer_workqueue_threads()
-    gen = make_generator(env, map_size, num_agents, seed, layout)
+    gen = make_generator(
+        env, map_size, num_agents, seed, layout, dynamic=dynamic, switch_step=switch_step
+    )
     base = MAiFEnv(
         generator=gen,
         batch_size=[env.num_envs],
@@ -350,19 +393,23 @@ def make_collector(
     seed: int,
     total_frames: int,
     gamma: float | None = None,
-    layout: str = "paper",
+    layout: str | Sequence[str] = "paper",
     start_frames: int = 0,
+    dynamic: float = 0.0,
+    switch_step: int = 30,
 ):
     """A torchrl collector over ``num_collectors`` workers (``backend`` local or ray).
 
-    ``gamma`` (the learner's discount) goes to :func:`make_env` for potential-based shaping,
-    ``layout`` (the level's instance layout) to :func:`make_generator`.
+    ``gamma`` (the learner's discount) goes to :func:`make_env` for potential-based shaping;
+    the level (``map_size``, ``num_agents``, ``layout``, ``dynamic``, ``switch_step``: the
+    fields of :class:`~maif.trainers.config.LevelConfig`) to :func:`make_generator`.
     ``start_frames`` (the trainer's frames so far) places every worker's preference curriculum
     (:func:`make_preference`).
     """
     n = collector.num_collectors
-    # a bad env.preference* fails here, not inside a worker process
+    # a bad env.preference* or level fails here, not inside a worker process
     make_preference(env, seed, start_frames=start_frames, frame_scale=n)
+    LevelConfig(map_size, num_agents, layout, dynamic, switch_step)
     fns = [
         functools.partial(
             make_env,
@@ -374,6 +421,8 @@ def make_collector(
             start_frames=start_frames,
             frame_scale=n,
             layout=layout,
+            dynamic=dynamic,
+            switch_step=switch_step,
         )
         for i in range(n)
     ]

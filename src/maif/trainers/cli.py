@@ -29,6 +29,7 @@ from omegaconf import OmegaConf
 from maif.trainers.config import (
     TrainConfig,
     check_keys,
+    level_keys,
     register_configs,
     schema_keys,
     unknown_keys,
@@ -227,6 +228,20 @@ def _run(trainer) -> int:
     return 0
 
 
+def _level_help() -> str:
+    """The keys of one ``curriculum.levels`` entry, from :class:`LevelConfig`'s comments."""
+    from maif.cli import _show
+
+    rows = [(f"{name}={_show(default)}", comment) for name, default, comment in level_keys()]
+    width = max(len(row) for row, _ in rows)
+    lines = [
+        "curriculum.levels entries (LevelConfig; e.g. 'curriculum.levels=[{map_size:[32,48],"
+        "num_agents:16,layout:[paper,scattered],dynamic:0.25}]'):"
+    ]
+    lines += [f"  {row:<{width}}  {comment}" for row, comment in rows]
+    return "\n".join(lines)
+
+
 def HELP():  # noqa: N802 - the command's help, as maif.cli reads it
     """``maif train --help``: every key of :class:`TrainConfig` with its default and comment."""
     from maif.cli import CommandHelp
@@ -246,7 +261,7 @@ def HELP():  # noqa: N802 - the command's help, as maif.cli reads it
         ],
         examples=["maif train experiment=smoke out_dir=runs/smoke optim.lr=1e-3"],
         notes="maif train --cfg job ... (or print_config=true) prints the resolved config as "
-        "YAML and exits without training.",
+        "YAML and exits without training.\n\n" + _level_help(),
     )
 
 

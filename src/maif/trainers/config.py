@@ -13,6 +13,8 @@ Example:
 
 from __future__ import annotations
 
+import numbers
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,6 +33,7 @@ __all__ = [
     "OptimConfig",
     "TrainConfig",
     "check_keys",
+    "level_keys",
     "register_configs",
     "schema_keys",
     "unknown_keys",
@@ -39,15 +42,121 @@ __all__ = [
 
 @dataclass
 class LevelConfig:
-    """One curriculum level: the instances the collectors sample.
+    """One curriculum level: the distribution of instances the collectors sample.
 
-    ``layout`` is :class:`maif.envs.InstanceGenerator`'s: a curriculum may mix paper-protocol
-    levels with scattered ones (``env.formation_size`` applies to the paper levels only).
+    A plain level (one ``map_size``, one ``layout``, ``dynamic=0``) is one
+    :class:`maif.envs.InstanceGenerator`, exactly as before mixtures existed (the same seed
+    gives the same instances). ``layout`` is the generator's: a curriculum may mix
+    paper-protocol levels with scattered ones (``env.formation_size`` applies to the paper
+    layout only).
+
+    A mixed level is an :class:`maif.envs.InstanceMixture`, so every batch mixes its instances:
+    ``map_size`` and ``layout`` may be lists, and the components are every
+    ``(map_size, layout)`` pair, drawn equally often, each split by ``dynamic`` into a share of
+    dynamic formations (goals switch at ``switch_step``, DESIGN §1; Table IV's setting) and
+    static ones. A list of map sizes is a set of sizes, not a range. The env's map is the
+    largest size (smaller maps are padded with obstacles), which :attr:`max_map_size` gives.
+
+    Raises:
+        ValueError: an empty or repeated ``map_size`` / ``layout`` list, a size < 1, an unknown
+            layout, ``dynamic`` outside ``[0, 1]`` or ``switch_step < 1``, naming the field.
+
+    Example:
+        >>> lv = LevelConfig(map_size=[32, 48], num_agents=16, layout=["paper", "scattered"],
+        ...                  dynamic=0.25)
+        >>> lv.max_map_size, len(lv.components()), lv.components()[0]
+        (48, 8, (32, 'paper', False, 0.1875))
+        >>> lv.describe()
+        'map 32|48, 16 agents, layout paper|scattered, 25% dynamic (switch at t=30)'
+        >>> LevelConfig(32, 10).describe(), LevelConfig(32, 10).plain
+        ('map 32, 10 agents, layout paper', True)
     """
 
-    map_size: int = 30  # L of the L x L training maps
+    map_size: Any = 30  # L of the L x L maps, or a list of L: one of them per instance
     num_agents: int = 5  # M agents per instance
-    layout: str = "paper"  # paper: corner squares, F(0) = 0 | scattered: MovingAI-style, no f
+    layout: Any = "paper"  # paper: corners, F(0) = 0 | scattered: MovingAI-style | a list of both
+    dynamic: float = 0.0  # share of dynamic-formation instances (goals switch), in [0, 1]
+    switch_step: int = 30  # step of the goal switch of the dynamic instances
+
+    def __post_init__(self) -> None:
+        from maif.envs.generator import LAYOUTS  # here: the config module stays light
+
+        sizes, layouts = self.map_sizes, self.layouts
+        for name, values in (("map_size", sizes), ("layout", layouts)):
+            if not values:
+                raise ValueError(f"{name} must be one value or a non-empty list, got []")
+        for size in sizes:
+            if isinstance(size, bool) or not isinstance(size, numbers.Integral) or size < 1:
+                raise ValueError(f"map_size must be ints >= 1 (or a list of them), got {size!r}")
+        for layout in layouts:
+            if layout not in LAYOUTS:
+                raise ValueError(f"layout must be one of {', '.join(LAYOUTS)}, got {layout!r}")
+        for name, values in (("map_size", sizes), ("layout", layouts)):
+            twice = sorted({v for v in values if values.count(v) > 1})
+            if twice:
+                raise ValueError(
+                    f"{name} lists {', '.join(map(str, twice))} more than once: each "
+                    f"(map_size, layout) pair is one equally likely component, got {list(values)}"
+                )
+        share = self.dynamic
+        if isinstance(share, bool) or not isinstance(share, numbers.Real) or not 0 <= share <= 1:
+            raise ValueError(
+                f"dynamic is the share of dynamic-formation instances, in [0, 1]; got {share!r}"
+            )
+        step = self.switch_step
+        if isinstance(step, bool) or not isinstance(step, numbers.Integral) or step < 1:
+            raise ValueError(f"switch_step must be an int >= 1, got {step!r}")
+
+    @staticmethod
+    def _values(value) -> tuple:
+        if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
+            return (value,)
+        return tuple(value)  # a list, tuple or OmegaConf ListConfig
+
+    @property
+    def map_sizes(self) -> tuple:
+        """The level's map sizes (one for a single ``map_size``)."""
+        return self._values(self.map_size)
+
+    @property
+    def layouts(self) -> tuple:
+        """The level's layouts (one for a single ``layout``)."""
+        return self._values(self.layout)
+
+    @property
+    def max_map_size(self) -> int:
+        """The largest map size: the env's map (and ``train/map_size``)."""
+        return max(self.map_sizes)
+
+    @property
+    def plain(self) -> bool:
+        """One map size, one layout, no dynamic formations: one ``InstanceGenerator``."""
+        return len(self.map_sizes) == len(self.layouts) == 1 and self.dynamic == 0
+
+    def components(self) -> list[tuple[int, str, bool, float]]:
+        """``(map_size, layout, dynamic, weight)`` of every component with a weight > 0.
+
+        Every ``(map_size, layout)`` pair has weight ``1 / pairs``, split into
+        ``(1 - dynamic)`` static and ``dynamic`` dynamic instances.
+        """
+        pairs = [(size, layout) for size in self.map_sizes for layout in self.layouts]
+        share = float(self.dynamic)
+        out = []
+        for size, layout in pairs:
+            for dyn, weight in ((False, 1.0 - share), (True, share)):
+                if weight > 0:
+                    out.append((size, layout, dyn, weight / len(pairs)))
+        return out
+
+    def describe(self) -> str:
+        """One line for logs, e.g. ``map 32|48, 16 agents, layout paper, 25% dynamic``."""
+        text = (
+            f"map {'|'.join(map(str, self.map_sizes))}, {self.num_agents} agents, "
+            f"layout {'|'.join(self.layouts)}"
+        )
+        if self.dynamic > 0:
+            text += f", {self.dynamic:.0%} dynamic (switch at t={self.switch_step})"
+        return text
 
 
 @dataclass
@@ -71,14 +180,16 @@ class EnvConfig:
 class CurriculumConfig:
     """Grow the map or the team once the recent success rate is high enough (paper §V-B)."""
 
-    levels: list[LevelConfig] = field(  # easiest first; each {map_size, num_agents, layout}
-        default_factory=lambda: [
-            LevelConfig(30, 5),
-            LevelConfig(32, 5),
-            LevelConfig(32, 10),
-            LevelConfig(40, 10),
-            LevelConfig(48, 16),
-        ]
+    levels: list[LevelConfig] = (
+        field(  # easiest first; each {map_size, num_agents, ...} (see below)
+            default_factory=lambda: [
+                LevelConfig(30, 5),
+                LevelConfig(32, 5),
+                LevelConfig(32, 10),
+                LevelConfig(40, 10),
+                LevelConfig(48, 16),
+            ]
+        )
     )
     threshold: float = 0.9  # promote when success over the last `window` episodes exceeds it
     window: int = 100  # K: episodes in the success-rate window
@@ -274,6 +385,19 @@ def schema_keys(cfg=None, prefix: str = "") -> list[tuple[str, object, str]]:
         else:
             out.append((prefix + f.name, value, comments.get(f.name, "")))
     return out
+
+
+def level_keys() -> list[tuple[str, object, str]]:
+    """The fields of one ``curriculum.levels`` entry as ``(name, default, comment)``.
+
+    Example:
+        >>> [name for name, _, _ in level_keys()][:3]
+        ['map_size', 'num_agents', 'layout']
+    """
+    import dataclasses
+
+    comments = _field_comments(LevelConfig)
+    return [(f.name, f.default, comments.get(f.name, "")) for f in dataclasses.fields(LevelConfig)]
 
 
 def _valid_keys() -> tuple[set[str], set[str]]:

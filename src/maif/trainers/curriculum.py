@@ -13,13 +13,14 @@ Example:
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections import deque
 from collections.abc import Sequence
 
 import torch
 
-from maif.envs.generator import LAYOUTS
+from maif.trainers.config import LevelConfig
 
 __all__ = ["Curriculum"]
 
@@ -27,24 +28,36 @@ logger = logging.getLogger(__name__)
 
 
 class Curriculum:
-    """Levels of ``(map_size, num_agents)`` with promotion on the success rate.
+    """Levels of instances (a map size, a team size, a layout, or a mixture of them) with
+    promotion on the success rate.
 
     An episode succeeds when it ends terminated (every agent on its goal) rather than
     truncated. After each promotion the window restarts, so a level is judged on its own
     episodes only. The last level is kept for good. Each level also has an instance layout
     (:attr:`layout`; ``"paper"`` unless given), so a curriculum can mix the paper's corner
-    squares with scattered starts and goals.
+    squares with scattered starts and goals. A level may be a mixture
+    (:class:`~maif.trainers.config.LevelConfig` with lists of map sizes or layouts, or a share
+    of dynamic formations): :attr:`current` then gives its largest map size (the env's map),
+    :attr:`spec` the whole level and :meth:`describe` a line naming it for logs.
 
     Args:
         levels: ``(map_size, num_agents)`` pairs, ``(map_size, num_agents, layout)`` triples,
-            or objects with those attributes (``layout`` optional, as
-            :class:`~maif.trainers.config.LevelConfig`), easiest first.
+            or objects with those attributes (``layout``, ``dynamic`` and ``switch_step``
+            optional, as :class:`~maif.trainers.config.LevelConfig`), easiest first.
         threshold: promote when the success rate over the last ``window`` episodes exceeds it.
         window: ``K``, episodes in the window (the window must be full to promote).
         judge: ``"train"`` (the paper: the collected episodes of the behaviour policy) or
             ``"eval"`` (the greedy policy's success rate at the trainer's periodic evaluation,
             :meth:`record_eval`; the right judge when exploration itself solves the level, as
             guided exploration does).
+
+    Example:
+        >>> from maif.trainers.config import LevelConfig
+        >>> cur = Curriculum([(12, 3), LevelConfig([12, 16], 3, dynamic=0.5)], window=1)
+        >>> cur.current, cur.describe()
+        ((12, 3), 'map 12, 3 agents, layout paper')
+        >>> cur.describe(1), cur.levels[1], cur.specs[1].plain
+        ('map 12|16, 3 agents, layout paper, 50% dynamic (switch at t=30)', (16, 3), False)
     """
 
     def __init__(
@@ -55,11 +68,15 @@ class Curriculum:
         level: int = 0,
         judge: str = "train",
     ) -> None:
-        self.levels = [self._pair(lv) for lv in levels]
-        if not self.levels:
+        #: every level as a :class:`~maif.trainers.config.LevelConfig` (checked)
+        self.specs = [self._spec(k, lv) for k, lv in enumerate(levels)]
+        if not self.specs:
             raise ValueError("the curriculum needs at least one level")
-        #: the instance layout of each level (:data:`maif.envs.generator.LAYOUTS`)
-        self.layouts = [self._layout(k, lv) for k, lv in enumerate(levels)]
+        #: ``(largest map size, num_agents)`` of each level
+        self.levels = [(spec.max_map_size, int(spec.num_agents)) for spec in self.specs]
+        #: the instance layout of each level (:data:`maif.envs.generator.LAYOUTS`, or a list
+        #: of them for a mixed level)
+        self.layouts = [spec.layout for spec in self.specs]
         if not 0.0 <= threshold <= 1.0:
             raise ValueError(f"curriculum threshold must lie in [0, 1], got {threshold}")
         if window < 1:
@@ -74,32 +91,47 @@ class Curriculum:
         self.episodes = 0
 
     @staticmethod
-    def _pair(level) -> tuple[int, int]:
-        if isinstance(level, (tuple, list)):
-            return int(level[0]), int(level[1])
-        return int(level.map_size), int(level.num_agents)
-
-    @staticmethod
-    def _layout(k: int, level) -> str:
-        if isinstance(level, (tuple, list)):
-            layout = level[2] if len(level) > 2 else "paper"
-        else:
-            layout = getattr(level, "layout", "paper")
-        if layout not in LAYOUTS:
-            raise ValueError(
-                f"curriculum level {k}: layout must be one of {', '.join(LAYOUTS)}, got {layout!r}"
+    def _spec(k: int, level) -> LevelConfig:
+        try:
+            if isinstance(level, LevelConfig):
+                return dataclasses.replace(level)  # a checked copy (fields may have changed)
+            if isinstance(level, (tuple, list)):
+                if not 2 <= len(level) <= 3:
+                    raise ValueError(
+                        f"a level is (map_size, num_agents[, layout]), got {tuple(level)!r}"
+                    )
+                return LevelConfig(level[0], int(level[1]), *level[2:])
+            return LevelConfig(
+                level.map_size,
+                int(level.num_agents),
+                getattr(level, "layout", "paper"),
+                getattr(level, "dynamic", 0.0),
+                getattr(level, "switch_step", 30),
             )
-        return layout
+        except ValueError as err:
+            raise ValueError(f"curriculum level {k}: {err}") from None
 
     @property
     def current(self) -> tuple[int, int]:
-        """``(map_size, num_agents)`` of the current level."""
+        """``(map_size, num_agents)`` of the current level (its largest map size when it has
+        several: the env's map)."""
         return self.levels[self.level]
 
     @property
-    def layout(self) -> str:
-        """The instance layout of the current level (``"paper"`` or ``"scattered"``)."""
+    def spec(self) -> LevelConfig:
+        """The current level as a :class:`~maif.trainers.config.LevelConfig` (map sizes,
+        layouts, dynamic share)."""
+        return self.specs[self.level]
+
+    @property
+    def layout(self) -> str | list[str]:
+        """The instance layout of the current level (``"paper"`` or ``"scattered"``, or a list
+        of them for a mixed level)."""
         return self.layouts[self.level]
+
+    def describe(self, level: int | None = None) -> str:
+        """One line naming a level (default: the current one), e.g. for logs."""
+        return self.specs[self.level if level is None else level].describe()
 
     @property
     def success_rate(self) -> float:
@@ -137,7 +169,7 @@ class Curriculum:
             return False
         self.level += 1
         self._outcomes.clear()
-        logger.info("curriculum: promoted to level %d %s", self.level, self.current)
+        logger.info("curriculum: promoted to level %d: %s", self.level, self.describe())
         return True
 
     def state_dict(self) -> dict:

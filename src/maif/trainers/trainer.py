@@ -68,7 +68,10 @@ class MFCEQTrainer:
         curriculum, logger: pieces to use instead of building them from ``cfg``.
         replay_buffer_factory: builds an empty buffer (used when the curriculum changes the
             agent count; default: from ``cfg.buffer`` unless ``replay_buffer`` was given).
-        collector_factory: ``(policy, map_size, num_agents, seed, total_frames) -> collector``.
+        collector_factory: ``(policy, map_size, num_agents, seed, total_frames) -> collector``
+            for the current level (``map_size`` is the level's: an int, or a list of sizes for
+            a mixed level; :attr:`Curriculum.spec <maif.trainers.curriculum.Curriculum.spec>`
+            has the rest of it).
 
     Example:
         >>> import tempfile
@@ -168,6 +171,7 @@ class MFCEQTrainer:
 
     # ------------------------------------------------------------------ collection
     def _default_collector(self, policy, map_size, num_agents, seed, total_frames):
+        level = self.curriculum.spec
         return builders.make_collector(
             self.cfg.env,
             self.cfg.collector,
@@ -177,8 +181,10 @@ class MFCEQTrainer:
             seed,
             total_frames,
             gamma=self.loss.gamma,
-            layout=self.curriculum.layout,
+            layout=level.layout,
             start_frames=self.frames,  # the preference curriculum continues from here
+            dynamic=level.dynamic,
+            switch_step=level.switch_step,
         )
 
     def _sync_weights(self, collector) -> None:
@@ -381,7 +387,8 @@ class MFCEQTrainer:
             if self.demos is not None:
                 self._pretrain()
             while not self._done():
-                map_size, num_agents = self.curriculum.current
+                level = self.curriculum.spec  # its map_size may be a list (a mixed level)
+                map_size, num_agents = level.map_size, self.curriculum.current[1]
                 seed = self.cfg.seed + 1_000_003 * (self._collectors_built + 1) + self.iteration
                 self._collectors_built += 1
                 remaining = self.cfg.collector.total_frames - self.frames
@@ -420,15 +427,20 @@ class MFCEQTrainer:
     # ------------------------------------------------------------------ evaluation
     def evaluate(self) -> dict[str, float]:
         """Rollouts on instances of the current level at ``eval.preference``: greedy, or the
-        Boltzmann policy of ``solver=mfceq`` with ``eval.beta`` (seeded by the iteration)."""
+        Boltzmann policy of ``solver=mfceq`` with ``eval.beta`` (seeded by the iteration).
+
+        A mixed level is evaluated on its mixture (the generator its collectors sample), the
+        same instances at every evaluation of the level."""
         cfg = self.cfg
-        map_size, num_agents = self.curriculum.current
+        level = self.curriculum.spec
         gen = builders.make_generator(
             cfg.env,
-            map_size,
-            num_agents,
+            level.map_size,
+            self.curriculum.current[1],
             seed=cfg.seed + 99_991 + self.curriculum.level,
-            layout=self.curriculum.layout,
+            layout=level.layout,
+            dynamic=level.dynamic,
+            switch_step=level.switch_step,
         )
         insts = gen.sample(cfg.eval.num_episodes)
         self.value_network.eval()
@@ -443,7 +455,16 @@ class MFCEQTrainer:
             seed=self.iteration,
         )
         self.value_network.train()
-        rows = [path_metrics(out["paths"][i], insts["goals"][i]) for i in range(insts.shape[0])]
+        switch = "goals_switch" in insts.keys()  # dynamic formations (switch_step 0: none)
+        rows = [
+            path_metrics(
+                out["paths"][i],
+                insts["goals"][i],
+                insts["goals_switch"][i] if switch else None,
+                int(insts["switch_step"][i]) if switch else None,
+            )
+            for i in range(insts.shape[0])
+        ]
         ok = [r for r in rows if r["success"]]
         metrics = {"eval/success_rate": sum(r["success"] for r in rows) / len(rows)}
         for key in ("makespan", "F_avg", "MIX(0.5)"):
