@@ -150,7 +150,7 @@ def test_the_cli_override_syntax_and_a_bad_level():
         (12, 0.0, 30),
         (14, 0.0, 30),
     ]
-    with pytest.raises(ValueError, match="dynamic is the share"):
+    with pytest.raises(ValueError, match=r"curriculum.levels\[0\]: dynamic is the share"):
         load_config(
             ["experiment=smoke", "curriculum.levels=[{map_size:12,num_agents:3,dynamic:2}]"]
         )

@@ -27,6 +27,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from maif.trainers.config import (
+    LevelConfig,
     TrainConfig,
     check_keys,
     level_keys,
@@ -71,7 +72,13 @@ def _normalise(overrides: list[str]) -> list[str]:
 
 
 def _to_object(node) -> TrainConfig:
-    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), node))
+    merged = OmegaConf.merge(OmegaConf.structured(TrainConfig), node)
+    for k, level in enumerate(merged.curriculum.levels):  # a bad level, named by its index
+        try:
+            LevelConfig(**OmegaConf.to_container(level))
+        except ValueError as err:
+            raise ValueError(f"curriculum.levels[{k}]: {err}") from None
+    return OmegaConf.to_object(merged)
 
 
 def load_config(overrides: list[str] | None = None) -> TrainConfig:
