@@ -59,6 +59,9 @@ def test_choose_is_exact_for_extreme_weights():
     )
     assert mix.weights.tolist() == [0.0, 1.0]
     assert (mix.choose(500) == 1).all()  # a zero weight never draws its component
+    last_zero = InstanceMixture([InstanceGenerator(8, 3, 2)] * 3, weights=[0.1, 0.2, 0.0], seed=0)
+    assert last_zero._cum.tolist() == [pytest.approx(1 / 3), 1.0, 1.0]
+    assert set(last_zero.choose(2000).tolist()) == {0, 1}
 
 
 def test_shapes_padding_and_dynamic_keys():

@@ -126,7 +126,8 @@ class InstanceMixture:
         #: the normalised component weights ``[K]`` (float64, summing to 1)
         self.weights = self._check_weights(weights, len(generators))
         cum = self.weights.cumsum(0)
-        cum[-1] = 1.0  # no rounding gap at the top: u < 1 always finds a component
+        # no rounding gap at the top: u < 1 always finds a component of weight > 0
+        cum[int((self.weights > 0).nonzero().max()) :] = 1.0
         self._cum = cum
         self.rng = torch.Generator()
         if seed is None:
