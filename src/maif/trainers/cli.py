@@ -27,8 +27,10 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from maif.trainers.config import (
+    LevelConfig,
     TrainConfig,
     check_keys,
+    level_keys,
     register_configs,
     schema_keys,
     unknown_keys,
@@ -70,7 +72,13 @@ def _normalise(overrides: list[str]) -> list[str]:
 
 
 def _to_object(node) -> TrainConfig:
-    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), node))
+    merged = OmegaConf.merge(OmegaConf.structured(TrainConfig), node)
+    for k, level in enumerate(merged.curriculum.levels):  # a bad level, named by its index
+        try:
+            LevelConfig(**OmegaConf.to_container(level))
+        except ValueError as err:
+            raise ValueError(f"curriculum.levels[{k}]: {err}") from None
+    return OmegaConf.to_object(merged)
 
 
 def load_config(overrides: list[str] | None = None) -> TrainConfig:
@@ -227,6 +235,20 @@ def _run(trainer) -> int:
     return 0
 
 
+def _level_help() -> str:
+    """The keys of one ``curriculum.levels`` entry, from :class:`LevelConfig`'s comments."""
+    from maif.cli import _show
+
+    rows = [(f"{name}={_show(default)}", comment) for name, default, comment in level_keys()]
+    width = max(len(row) for row, _ in rows)
+    lines = [
+        "curriculum.levels entries (LevelConfig; e.g. 'curriculum.levels=[{map_size:[32,48],"
+        "num_agents:16,layout:[paper,scattered],dynamic:0.25}]'):"
+    ]
+    lines += [f"  {row:<{width}}  {comment}" for row, comment in rows]
+    return "\n".join(lines)
+
+
 def HELP():  # noqa: N802 - the command's help, as maif.cli reads it
     """``maif train --help``: every key of :class:`TrainConfig` with its default and comment."""
     from maif.cli import CommandHelp
@@ -246,7 +268,7 @@ def HELP():  # noqa: N802 - the command's help, as maif.cli reads it
         ],
         examples=["maif train experiment=smoke out_dir=runs/smoke optim.lr=1e-3"],
         notes="maif train --cfg job ... (or print_config=true) prints the resolved config as "
-        "YAML and exits without training.",
+        "YAML and exits without training.\n\n" + _level_help(),
     )
 
 
