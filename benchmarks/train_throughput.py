@@ -1,6 +1,7 @@
 """Training throughput, fp32 vs bf16 side by side: learner updates/s, collection frames/s, roofline.
 
     python3 benchmarks/train_throughput.py --threads 1 [--repeats 5] [--frames 2048]
+    python3 benchmarks/train_throughput.py --threads 1 --compile --clock cpu --skip-collection
 
 One run measures, interleaving the variants round by round (so a busy shared machine slows
 them alike and the ratios hold):
@@ -9,13 +10,21 @@ them alike and the ratios hold):
   a fixed batch) of the ``default`` model at batch 64 x 5 agents (the ``default`` preset) and at
   the paper's 192 transitions x 16 agents, for three variants: ``before`` (float32 and the
   head evaluated on the concatenated ``[s, abar, omega]`` for every preference, as the code was
-  before issue 14), ``fp32`` and ``bf16`` (the current code in each precision);
+  before issue 14), ``fp32`` and ``bf16`` (the current code in each precision); with
+  ``--compile`` also ``fp32+compile`` and ``bf16+compile``: the state encoder's ``forward`` and
+  the head's ``forward_preferences`` under ``torch.compile`` (inductor, ``dynamic=False``,
+  ``fullgraph=True``; the head's host-syncing simplex check off, the loss checks its inputs),
+  with the compilation time of each variant's first update;
 * the achieved GFLOP/s of each learner step (matmul + convolution FLOPs counted by
   ``torch.utils.flop_counter``) beside the machine's 2048^2 matmul peaks in fp32 and bf16;
 * collection frames/s of the ``default`` preset (its epsilon-greedy policy, untrained network)
   with 1 and 2 collectors, fp32 vs bf16, at the preset's 16 envs per collector and at 64.
 
-A frame is one step of one environment (M agent-steps). Prints a markdown report.
+A frame is one step of one environment (M agent-steps). ``--clock cpu`` times the learner by
+the main thread's CPU time (``time.thread_time``) instead of the wall clock: on a machine whose
+cores other jobs share, the time the process waits for a core then stays out of the figures
+(only meaningful with ``--threads 1``; compilation runs in worker processes and is reported
+in wall seconds). Prints a markdown report.
 """
 
 from __future__ import annotations
@@ -50,8 +59,24 @@ class BeforeHead(PreferenceConditionedHead):
         return q.reshape(*state.shape[:-1], self.num_actions, self.num_objectives)
 
 
+def compile_network(loss, backend: str = "inductor") -> None:
+    """``torch.compile`` the loss's state encoder and multi-preference head in place.
+
+    Both trace as one graph each (``torch._dynamo.explain``: no graph break) once the head's
+    simplex check, a data-dependent branch, is off; ``dynamic=False`` specialises on the
+    batch's shapes, and the online / target parameters swapped in by the loss are graph inputs
+    (4 graphs per learner: encoder and head, each with and without gradients; no recompile).
+    """
+    encoder, head = (m.module for m in loss.value_network.module)
+    head.check_inputs = False
+    kwargs = dict(backend=backend, dynamic=False, fullgraph=True)
+    encoder.forward = torch.compile(encoder.forward, **kwargs)
+    head.forward_preferences = torch.compile(head.forward_preferences, **kwargs)
+
+
 def make_learner(cfg, variant: str):
-    precision = "fp32" if variant == "before" else variant
+    precision, _, mode = variant.partition("+")
+    precision = "fp32" if precision == "before" else precision
     value = builders.make_value_network(cfg.model, cfg.env.fov, precision=precision)
     if variant == "before":
         net = value.module[1].module
@@ -59,6 +84,8 @@ def make_learner(cfg, variant: str):
         old.load_state_dict(net.state_dict())
         value.module[1].module = old
     loss = builders.make_loss(value, cfg.loss)
+    if mode == "compile":
+        compile_network(loss)
     opt = builders.make_optimizer(loss, cfg.optim)
     target = builders.make_target_updater(loss, cfg.loss)
     params = list(loss.value_network_params.values(True, True))
@@ -111,33 +138,48 @@ def step_flops(step, batch) -> int:
     return fc.flops
 
 
-def matmul_peak(dtype: torch.dtype, n: int = 2048, reps: int = 5) -> float:
+def matmul_peak(dtype: torch.dtype, n: int = 2048, reps: int = 5, clock=time.perf_counter) -> float:
     a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
     a @ b
-    t = time.perf_counter()
+    t = clock()
     for _ in range(reps):
         a @ b
-    return 2 * n**3 * reps / (time.perf_counter() - t) / 1e9
+    return 2 * n**3 * reps / (clock() - t) / 1e9
 
 
-def learner_section(cfg, batch: int, agents: int, map_size: int, repeats: int, updates: int):
-    variants = ["before", "fp32", "bf16"]
+def learner_section(
+    cfg,
+    batch: int,
+    agents: int,
+    map_size: int,
+    repeats: int,
+    updates: int,
+    variants=("before", "fp32", "bf16"),
+    clock=time.perf_counter,
+):
+    """``variant -> (updates/s, FLOPs per update, seconds of the first update)``."""
     data = make_batch(cfg, batch, agents, map_size)
-    steps = {}
+    steps, first = {}, {}
     for v in variants:
         torch.manual_seed(0)
         steps[v] = make_learner(cfg, v)[1]
-        for _ in range(2):  # warm-up (oneDNN primitives, allocator)
-            steps[v](data)
-    flops = {v: step_flops(steps[v], data) for v in variants}
+        t = time.perf_counter()
+        steps[v](data)  # compiles the +compile variants
+        first[v] = time.perf_counter() - t
+        steps[v](data)  # warm-up (oneDNN primitives, allocator)
+    flops = {v: step_flops(steps[v], data) for v in variants if "+" not in v}
     rates: dict[str, list[float]] = {v: [] for v in variants}
     for _ in range(repeats):
         for v in variants:
-            t = time.perf_counter()
+            t = clock()
             for _ in range(updates):
                 steps[v](data)
-            rates[v].append(updates / (time.perf_counter() - t))
-    return {v: (statistics.median(rates[v]), flops[v]) for v in variants}
+            rates[v].append(updates / (clock() - t))
+    # a compiled step runs the same FLOPs as its eager precision (the flop counter cannot see
+    # inside inductor's kernels)
+    return {
+        v: (statistics.median(rates[v]), flops[v.partition("+")[0]], first[v]) for v in variants
+    }
 
 
 def collect_rate(cfg, precision: str, num_collectors: int, num_envs: int, frames: int) -> float:
@@ -170,6 +212,12 @@ def main() -> None:
     p.add_argument("--collectors", type=int, nargs="+", default=[1, 2])
     p.add_argument("--num-envs", type=int, nargs="+", default=[16, 64])
     p.add_argument("--skip-collection", action="store_true")
+    p.add_argument(
+        "--compile", action="store_true", help="also fp32+compile and bf16+compile (minutes)"
+    )
+    p.add_argument(
+        "--clock", choices=("wall", "cpu"), default="wall", help="learner timing (see above)"
+    )
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     cfg = load_config([f"experiment={a.experiment}"])
@@ -177,26 +225,38 @@ def main() -> None:
     print(
         f"# train throughput, experiment={a.experiment}; "
         f"{platform.processor() or platform.machine()}, torch {torch.__version__}, "
-        f"{a.threads} thread(s), medians of {a.repeats} interleaved rounds\n"
+        f"{a.threads} thread(s), medians of {a.repeats} interleaved rounds, "
+        f"learner clock {a.clock}\n"
     )
-    peak = {"fp32": matmul_peak(torch.float32), "bf16": matmul_peak(torch.bfloat16)}
+    clock = time.thread_time if a.clock == "cpu" else time.perf_counter
+    peak = {
+        dt: matmul_peak(d, clock=clock)
+        for dt, d in (("fp32", torch.float32), ("bf16", torch.bfloat16))
+    }
     print(
         f"matmul 2048^2 peak: fp32 {peak['fp32']:,.0f} GFLOP/s, bf16 {peak['bf16']:,.0f} GFLOP/s\n"
     )
+    variants = ["before", "fp32", "bf16"]
+    if a.compile:
+        variants += ["fp32+compile", "bf16+compile"]
     print(
-        "| batch | variant | updates/s | x before | GFLOP per update | GFLOP/s "
-        "| % of fp32 peak | % of bf16 peak |\n|---|---|---|---|---|---|---|---|"
+        "| batch | variant | updates/s | x before | x fp32 | GFLOP per update | GFLOP/s "
+        "| % of fp32 peak | % of bf16 peak | first update (s) |\n"
+        "|---|---|---|---|---|---|---|---|---|---|"
     )
     sizes = ((cfg.buffer.batch_size, lv.num_agents, lv.map_size), (192, 16, 48))
     for batch, agents, map_size in sizes:
-        res = learner_section(cfg, batch, agents, map_size, a.repeats, a.updates)
-        base = res["before"][0]
-        for v, (rate, flops) in res.items():
+        res = learner_section(
+            cfg, batch, agents, map_size, a.repeats, a.updates, variants, clock=clock
+        )
+        base, fp32 = res["before"][0], res["fp32"][0]
+        for v, (rate, flops, first) in res.items():
             gflops = rate * flops / 1e9
             print(
                 f"| {batch} x {agents} | {v} | {rate:.2f} | {rate / base:.2f} | "
-                f"{flops / 1e9:.2f} | {gflops:,.0f} | {100 * gflops / peak['fp32']:.0f} % | "
-                f"{100 * gflops / peak['bf16']:.0f} % |"
+                f"{rate / fp32:.2f} | {flops / 1e9:.2f} | {gflops:,.0f} | "
+                f"{100 * gflops / peak['fp32']:.0f} % | {100 * gflops / peak['bf16']:.0f} % | "
+                f"{first:.1f} |"
             )
     if a.skip_collection:
         return
