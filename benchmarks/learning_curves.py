@@ -67,6 +67,19 @@ def _smooth(ys: list[float], k: int) -> list[float]:
     return out
 
 
+def _save(fig, axes, out: str | Path) -> Path:
+    """Label the shared x axis, write ``fig`` to ``out`` (PNG) and close it."""
+    import matplotlib.pyplot as plt
+
+    axes[-1].set_xlabel("env frames (one frame = one step of all agents of one env)")
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
 def plot(run_dir: str | Path, out: str | Path, smooth: int = 10) -> Path:
     """Write the learning-curve figure of ``run_dir`` to ``out`` (PNG); returns ``out``."""
     import matplotlib
@@ -86,13 +99,7 @@ def plot(run_dir: str | Path, out: str | Path, smooth: int = 10) -> Path:
         ax.grid(alpha=0.3)
         if ax.lines:
             ax.legend(fontsize=7)
-    axes[-1].set_xlabel("env frames (one frame = one step of all agents of one env)")
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _save(fig, axes, out)
 
 
 def plot_compare(
@@ -132,13 +139,7 @@ def plot_compare(
         ax.set_title(m, fontsize=9)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    axes[-1].set_xlabel("env frames (one frame = one step of all agents of one env)")
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _save(fig, axes, out)
 
 
 def main(argv: list[str] | None = None) -> int:
