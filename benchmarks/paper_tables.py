@@ -821,7 +821,37 @@ def ours_cells(s: dict) -> list[str]:
 
 
 OURS_HEAD = ["success", "makespan", "F_avg", "MIX(0.5)", "runtime s"]
+PAIRED_HEAD = ["MIX(0.5) - SWARM, paired (n)"]
 PAPER_HEAD = ["paper success", "paper makespan", "paper F_avg", "paper MIX(0.5)"]
+
+
+def paired_gap(rows: list[dict], reference: list[dict], col: str = "MIX(0.5)") -> str:
+    """``mean [lo, hi] (n)``: the per-instance difference ``rows - reference`` of ``col`` over
+    the ``n`` instances both solved, with its 95 % bootstrap interval (``-`` for none).
+
+    A row's mean over its own successes compares unlike sets when the two success rates
+    differ (a policy that fails the hard instances averages over easier ones); the paired
+    difference does not.
+
+    Example:
+        >>> a = [{"success": 1.0, "MIX(0.5)": 30.0}, {"success": 0.0, "MIX(0.5)": float("nan")}]
+        >>> b = [{"success": 1.0, "MIX(0.5)": 32.0}, {"success": 1.0, "MIX(0.5)": 40.0}]
+        >>> paired_gap(a, b)
+        '-2.00 [-2.00, -2.00] (1)'
+        >>> paired_gap(a[1:], b[1:])
+        '-'
+    """
+    from maif.metrics import bootstrap_ci
+
+    if len(rows) != len(reference):
+        raise ValueError(f"paired rows need the same instances: {len(rows)} vs {len(reference)}")
+    diffs = [
+        float(a[col]) - float(b[col])
+        for a, b in zip(rows, reference, strict=True)
+        if float(a.get("success", 0.0)) > 0.5 and float(b.get("success", 0.0)) > 0.5
+    ]
+    ci = bootstrap_ci(diffs)
+    return "-" if ci is None else f"{ci[0]:.2f} [{ci[1]:.2f}, {ci[2]:.2f}] ({len(diffs)})"
 
 
 def md_table(head: list[str], rows: list[list[str]]) -> list[str]:
@@ -1141,7 +1171,7 @@ def table_rows(group: str, setting: Setting) -> list[tuple[str, str, float, dict
 
 def run_table(group: str, args, records: list[dict]) -> tuple[list[str], dict]:
     title, key_name, items, paper = table_settings(group)
-    rows, points = [], []
+    rows, points, setting_rows = [], [], []
     shielded = False
     for key, setting in items:
         td = instance_set(setting, args.num, args.seed, args.cache)
@@ -1161,10 +1191,17 @@ def run_table(group: str, args, records: list[dict]) -> tuple[list[str], dict]:
                     str(key),
                     f"{LABEL[row]} ({row_param(r, PARAM_LABEL[row])})",
                     *ours_cells(r["summary"]),
+                    "-",  # the paired gap to SWARM, once the setting's SWARM row is known
                     *(fmt(v) for v in (p or (None,) * len(PAPER_HEAD))),
                 ]
             )
             points.append((str(key), row, r["summary"], p))
+            setting_rows.append((len(rows) - 1, row, r.get("rows") or []))
+        swarm = [inst for _, row, inst in setting_rows if row == "swarm"]
+        for k, row, inst in setting_rows:
+            if swarm and row != "swarm" and inst:
+                rows[k][2 + len(OURS_HEAD)] = paired_gap(inst, swarm[0])
+        setting_rows.clear()
     lines = header(title, args, args.num)
     lines += [
         f"Settings: {items[0][1].describe()} ... {items[-1][1].describe()}; "
@@ -1185,7 +1222,14 @@ def run_table(group: str, args, records: list[dict]) -> tuple[list[str], dict]:
             "replaces); the paper has no numbers for it (`-`).",
             "",
         ]
-    lines += md_table([key_name, "solver", *OURS_HEAD, *PAPER_HEAD], rows)
+    lines += [
+        f"`{PAIRED_HEAD[0]}`: the per-instance MIX(0.5) of the row minus our SWARM's on the "
+        "same instance, over the n instances both solved, with its 95 % bootstrap interval "
+        "(`maif.metrics.bootstrap_ci`): a row's own mean averages over its own successes, "
+        "so when the success rates differ only the paired difference compares like with like.",
+        "",
+    ]
+    lines += md_table([key_name, "solver", *OURS_HEAD, *PAIRED_HEAD, *PAPER_HEAD], rows)
     return lines, {"kind": "table", "points": points, "title": title, "key_name": key_name}
 
 

@@ -227,7 +227,8 @@ def test_table2_shielded_row_end_to_end(tmp_path, monkeypatch):
     md = (out / "paper_table2.md").read_text()
     assert "**MFC-EQ + CS-PIBT shield** (beyond the paper; issue 15)" in md
     head, rows = _table(md)
-    assert head == ["(L, M)", "solver", *pt.OURS_HEAD, *pt.PAPER_HEAD]
+    assert head == ["(L, M)", "solver", *pt.OURS_HEAD, *pt.PAIRED_HEAD, *pt.PAPER_HEAD]
+    assert [r[2 + len(pt.OURS_HEAD)] for r in rows] == ["-", "-"]  # no SWARM row here
     assert [r[:2] for r in rows] == [
         ["(32, 10)", "MFC-EQ (lam 0.5)"],
         ["(32, 10)", "MFC-EQ + CS-PIBT shield (lam 0.5)"],
@@ -275,3 +276,39 @@ def test_tables_run_mfceq_with_mix_lambda_by_default(tmp_path, monkeypatch):
         lines, _ = pt.run_table("table3", args, [])
         assert seen[0] == ("mfceq", option) and all(o is None for _, o in seen[1:])
         assert any(label in line for line in lines)
+
+
+def test_tables_give_each_row_its_paired_mix_gap_to_swarm(tmp_path, monkeypatch):
+    """Tables II-IV: every row but SWARM's gets the per-instance MIX(0.5) difference to SWARM
+    over the instances both solved (hand-computed here), with its interval and count."""
+    title, key_name, items, paper = pt.table_settings("table3")
+    monkeypatch.setattr(pt, "table_settings", lambda group: (title, key_name, items[:1], paper))
+    monkeypatch.setattr(pt, "instance_set", lambda *a, **k: None)
+    nan = float("nan")
+    per_instance = {  # MIX(0.5) per instance; nan = unsolved
+        "mfceq": [30.0, 34.0, nan],
+        "spp": [36.0, 40.0, 44.0],
+        "swarm": [32.0, 33.0, 35.0],
+    }
+
+    def fake(name, param, td, args, option=None, extra=None, set_name=None):
+        rows = [{"success": float(v == v), "MIX(0.5)": v} for v in per_instance[name]]
+        summary = {"success_rate": 1.0, "makespan": 50.0, "F_avg": 10.0, "runtime_s": 0.1}
+        summary.update({f"MIX({x})": 30.0 for x in pt.MIX_LAMBDAS})
+        return {"solver": name, "param": param, "summary": summary, "rows": rows}
+
+    monkeypatch.setattr(pt, "evaluate", fake)
+    args = argparse.Namespace(
+        num=3, seed=0, cache=tmp_path, command="cmd", machine="m", revision="r",
+        checkpoint=str(tmp_path / "c.pt"), checkpoint_info="-", time_limit=1.0, workers=1,
+        mfceq_time_limit=1.0, device="cpu", quick=True, out=tmp_path, mfceq_option="preference",
+    )  # fmt: skip
+    lines, _ = pt.run_table("table3", args, [])
+    head, rows = _table("\n".join(lines))
+    col = head.index(pt.PAIRED_HEAD[0])
+    gaps = {r[1].split(" (")[0]: r[col] for r in rows}
+    assert gaps == {
+        "MFC-EQ": "-0.50 [-2.00, 1.00] (2)",  # (30 - 32, 34 - 33): the third is unsolved
+        "SPP": "6.67 [4.00, 9.00] (3)",  # (4, 7, 9)
+        "SWARM": "-",
+    }
