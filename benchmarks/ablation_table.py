@@ -28,7 +28,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "src"))
 
-from maif.metrics import bootstrap_ci  # noqa: E402
+from maif.metrics import bootstrap_ci, paired_differences  # noqa: E402
 
 log = logging.getLogger("ablation_table")
 
@@ -54,12 +54,7 @@ def fmt(ci, digits: int = 2) -> str:
 
 def paired_gap(success_a, values_a, success_b, values_b):
     """Mean of ``b - a`` and its bootstrap interval over the instances both solved."""
-    diffs = [
-        vb - va
-        for sa, va, sb, vb in zip(success_a, values_a, success_b, values_b, strict=True)
-        if sa and sb
-    ]
-    return bootstrap_ci(diffs)
+    return bootstrap_ci(paired_differences(success_b, values_b, success_a, values_a))
 
 
 def counters(run: Path) -> str:

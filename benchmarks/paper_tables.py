@@ -841,15 +841,14 @@ def paired_gap(rows: list[dict], reference: list[dict], col: str = "MIX(0.5)") -
         >>> paired_gap(a[1:], b[1:])
         '-'
     """
-    from maif.metrics import bootstrap_ci
+    from maif.metrics import bootstrap_ci, paired_differences
 
-    if len(rows) != len(reference):
-        raise ValueError(f"paired rows need the same instances: {len(rows)} vs {len(reference)}")
-    diffs = [
-        float(a[col]) - float(b[col])
-        for a, b in zip(rows, reference, strict=True)
-        if float(a.get("success", 0.0)) > 0.5 and float(b.get("success", 0.0)) > 0.5
-    ]
+    def solved(rs: list[dict]) -> list[bool]:
+        return [float(r.get("success", 0.0)) > 0.5 for r in rs]
+
+    diffs = paired_differences(
+        solved(rows), [r[col] for r in rows], solved(reference), [r[col] for r in reference]
+    )
     ci = bootstrap_ci(diffs)
     return "-" if ci is None else f"{ci[0]:.2f} [{ci[1]:.2f}, {ci[2]:.2f}] ({len(diffs)})"
 

@@ -37,6 +37,7 @@ __all__ = [
     "dominates",
     "non_dominated",
     "hypervolume_2d",
+    "paired_differences",
     "bootstrap_ci",
 ]
 
@@ -260,6 +261,38 @@ def hypervolume_2d(points: torch.Tensor, reference: Sequence[float] | torch.Tens
             area += (float(ref[0]) - x) * (prev_y - y)
             prev_y = y
     return area
+
+
+def paired_differences(
+    solved: Sequence[bool],
+    values: Sequence[float],
+    ref_solved: Sequence[bool],
+    ref_values: Sequence[float],
+) -> list[float]:
+    """``values - ref_values`` per instance, over the instances that both runs solved.
+
+    The paired comparison of two solvers on one instance set: each one's mean over its own
+    successes averages over different instances when their success rates differ; this does
+    not. Give it to :func:`bootstrap_ci` for the mean difference and its interval.
+
+    Raises:
+        ValueError: sequences of different lengths (not the same instances).
+
+    Example:
+        >>> paired_differences([1, 1, 0], [30.0, 34.0, float("nan")], [1, 1, 1], [32.0, 33.0, 35.0])
+        [-2.0, 1.0]
+    """
+    n = {len(solved), len(values), len(ref_solved), len(ref_values)}
+    if len(n) != 1:
+        raise ValueError(
+            f"paired differences need one value per instance of the same set, got lengths "
+            f"{len(solved)}, {len(values)}, {len(ref_solved)}, {len(ref_values)}"
+        )
+    return [
+        float(v) - float(r)
+        for s, v, rs, r in zip(solved, values, ref_solved, ref_values, strict=True)
+        if s and rs
+    ]
 
 
 def bootstrap_ci(

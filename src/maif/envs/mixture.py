@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import numbers
 from collections.abc import Sequence
 
 import torch
@@ -55,17 +54,6 @@ def component_seed(seed: int, index: int) -> int:
         f"maif:mixture:{int(seed)}:{int(index)}".encode(), digest_size=8
     ).digest()
     return int.from_bytes(digest, "little") >> 1
-
-
-def _agent_bounds(k: int, gen) -> tuple[int, int]:
-    counts = gen.num_agents
-    if isinstance(counts, numbers.Integral) and not isinstance(counts, bool):
-        return int(counts), int(counts)
-    if isinstance(counts, (tuple, list)) and len(counts) == 2:
-        return int(counts[0]), int(counts[1])
-    raise ValueError(
-        f"component {k}: num_agents must be an int or a (lo, hi) range, got {counts!r}"
-    )
 
 
 class InstanceMixture:
@@ -113,7 +101,7 @@ class InstanceMixture:
                     f"component {k} is a {type(gen).__name__}, not an InstanceGenerator (or an "
                     "InstanceMixture)"
                 )
-        bounds = [_agent_bounds(k, gen) for k, gen in enumerate(generators)]
+        bounds = [tuple(gen._M) for gen in generators]  # each generator's checked (lo, hi)
         for k, b in enumerate(bounds):
             if b != bounds[0]:
                 raise ValueError(
@@ -123,6 +111,8 @@ class InstanceMixture:
                 )
         self.generators = generators
         self._M = bounds[0]
+        #: ``(smallest, largest)`` map size over the components, as ``InstanceGenerator._L``
+        self._L = (min(gen._L[0] for gen in generators), max(gen._L[1] for gen in generators))
         #: the normalised component weights ``[K]`` (float64, summing to 1)
         self.weights = self._check_weights(weights, len(generators))
         cum = self.weights.cumsum(0)
@@ -169,15 +159,12 @@ class InstanceMixture:
     @property
     def map_size(self) -> tuple[int, int]:
         """``(smallest, largest)`` map size over the components."""
-        return (
-            min(_smallest_map(gen) for gen in self.generators),
-            max(gen.max_map_size for gen in self.generators),
-        )
+        return self._L
 
     @property
     def max_map_size(self) -> int:
         """The largest map of any component: every sampled grid is padded to it."""
-        return max(gen.max_map_size for gen in self.generators)
+        return self._L[1]
 
     @property
     def dynamic(self) -> bool:
@@ -236,13 +223,6 @@ class InstanceMixture:
     def __repr__(self) -> str:
         comps = ", ".join(repr(g) for g in self.generators)
         return f"InstanceMixture([{comps}], weights={[round(float(w), 6) for w in self.weights]})"
-
-
-def _smallest_map(gen) -> int:
-    if isinstance(gen, InstanceMixture):
-        return gen.map_size[0]
-    size = gen.map_size
-    return int(size[0]) if isinstance(size, (tuple, list)) else int(size)
 
 
 def _without_switch(part: TensorDictBase) -> TensorDictBase:

@@ -180,16 +180,14 @@ class EnvConfig:
 class CurriculumConfig:
     """Grow the map or the team once the recent success rate is high enough (paper §V-B)."""
 
-    levels: list[LevelConfig] = (
-        field(  # easiest first; each {map_size, num_agents, ...} (see below)
-            default_factory=lambda: [
-                LevelConfig(30, 5),
-                LevelConfig(32, 5),
-                LevelConfig(32, 10),
-                LevelConfig(40, 10),
-                LevelConfig(48, 16),
-            ]
-        )
+    levels: list[LevelConfig] = field(  # easiest first; each {map_size, num_agents, ...} below
+        default_factory=lambda: [
+            LevelConfig(30, 5),
+            LevelConfig(32, 5),
+            LevelConfig(32, 10),
+            LevelConfig(40, 10),
+            LevelConfig(48, 16),
+        ]
     )
     threshold: float = 0.9  # promote when success over the last `window` episodes exceeds it
     window: int = 100  # K: episodes in the success-rate window
