@@ -14,6 +14,8 @@ from maif.modules import (
     EpsilonGreedy,
     GreedyAction,
     Scalarize,
+    YieldExploration,
+    exploration_module,
     make_mfq_policy,
     make_mfq_value_network,
 )
@@ -140,3 +142,59 @@ def test_policy_in_collector_and_loss_on_its_batch():
     out = loss(data)
     (out["loss_a"] + out["loss_b"]).backward()
     assert data["td_error"].shape == data.batch_size
+
+
+YIELD_MAP = """
+c....
+#####
+Bab..
+"""  # a sits on its goal in b's corridor; c is on its goal with no one near
+
+
+def yield_td(n: int) -> TensorDict:
+    from maif.envs import MAiFEnv, instances_from_maps
+
+    env = MAiFEnv(instances=instances_from_maps(*[YIELD_MAP] * n), batch_size=[n])
+    td = env.reset()
+    wait = torch.nn.functional.one_hot(torch.full((n, 3), 4), 5)
+    td["agents", "action"] = wait
+    return td
+
+
+def test_yield_moves_only_finished_agents_next_to_a_stuck_one():
+    td = yield_td(2000)
+    assert YieldExploration.blocking(td["agents", "position"], td["agents", "goal_distance"])[
+        0
+    ].tolist() == [True, False, False]
+    before = td["agents", "action"].clone()
+    out = YieldExploration(1.0)(td.clone())["agents", "action"].argmax(-1)
+    assert out[:, 1:].eq(4).all()  # b (off its goal) and c (no stuck neighbour) keep waiting
+    counts = torch.bincount(out[:, 0], minlength=5)
+    assert counts[4] == 0 and counts[:4].min() > 400  # a: one of the four moves, never a wait
+    half = YieldExploration(0.5)(td.clone())["agents", "action"].argmax(-1)[:, 0]
+    assert 0.45 < half.ne(4).float().mean() < 0.55
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        assert YieldExploration(1.0)(td.clone())["agents", "action"].equal(before)
+    cat = td.clone()
+    cat["agents", "action"] = before.argmax(-1)
+    moved = YieldExploration(1.0, action_space="categorical")(cat)["agents", "action"]
+    assert moved.shape == (2000, 3) and moved[:, 0].lt(4).all() and moved[:, 1:].eq(4).all()
+    with pytest.raises(ValueError, match="yield_prob"):
+        YieldExploration(1.5)
+
+
+def test_yield_follows_the_exploration_and_keeps_its_schedule():
+    from maif.trainers.builders import make_policy
+    from maif.trainers.config import ExplorationConfig
+
+    net = make_mfq_value_network()
+    policy = make_policy(net, ExplorationConfig(kind="epsilon", yield_prob=0.1))
+    assert isinstance(policy.module[-1], YieldExploration)
+    assert isinstance(exploration_module(policy), EpsilonGreedy)
+    assert not any(
+        isinstance(m, YieldExploration)
+        for m in make_mfq_policy(net, exploration="greedy", yield_prob=0.1).module
+    )
+    plain = make_policy(net, ExplorationConfig())
+    assert exploration_module(plain) is plain.module[-1]
+    assert isinstance(plain.module[-1], BoltzmannExploration)

@@ -7,6 +7,8 @@ from maif.modules.policies import (
     EpsilonGreedy,
     GreedyAction,
     Scalarize,
+    YieldExploration,
+    exploration_module,
     make_mfq_policy,
     scalarize,
 )
@@ -34,7 +36,9 @@ __all__ = [
     "PreferenceConditionedHead",
     "RelativePositionEncoder",
     "Scalarize",
+    "YieldExploration",
     "check_preference",
+    "exploration_module",
     "get_precision",
     "make_mfq_policy",
     "make_mfq_value_network",

@@ -8,8 +8,10 @@ __all__ = [
     "ACTION_KEY",
     "ACTION_VALUE_KEY",
     "CHOSEN_VALUE_KEY",
+    "GOAL_DISTANCE_KEY",
     "MEAN_ACTION_KEY",
     "OBSERVATION_KEY",
+    "POSITION_KEY",
     "PREFERENCE_KEY",
     "RELATIVE_POSITION_KEY",
     "SCALAR_VALUE_KEY",
@@ -21,6 +23,9 @@ RELATIVE_POSITION_KEY: NestedKey = ("agents", "relative_position")
 MEAN_ACTION_KEY: NestedKey = ("agents", "mean_action")
 ACTION_KEY: NestedKey = ("agents", "action")
 PREFERENCE_KEY: NestedKey = "preference"
+#: env state for evaluation and behaviour policies, never a network input
+POSITION_KEY: NestedKey = ("agents", "position")
+GOAL_DISTANCE_KEY: NestedKey = ("agents", "goal_distance")
 #: written by the modules
 STATE_KEY: NestedKey = ("agents", "state_embedding")
 ACTION_VALUE_KEY: NestedKey = ("agents", "action_value")

@@ -3,6 +3,7 @@
 A policy is a :class:`~tensordict.nn.TensorDictSequential`::
 
     value network -> Scalarize (omega^T Q) -> GreedyAction -> [BoltzmannExploration | EpsilonGreedy]
+        [-> YieldExploration]
 
 that reads ``MAiFEnv`` keys and writes ``("agents", "action")`` one-hot ``[B, M, A]`` int64 (or,
 with ``action_space="categorical"``, the index ``[B, M]`` int64 that
@@ -27,7 +28,9 @@ from maif.modules.keys import (
     ACTION_KEY,
     ACTION_VALUE_KEY,
     CHOSEN_VALUE_KEY,
+    GOAL_DISTANCE_KEY,
     OBSERVATION_KEY,
+    POSITION_KEY,
     PREFERENCE_KEY,
     SCALAR_VALUE_KEY,
 )
@@ -41,6 +44,8 @@ __all__ = [
     "GreedyAction",
     "BoltzmannExploration",
     "EpsilonGreedy",
+    "YieldExploration",
+    "exploration_module",
     "make_mfq_policy",
 ]
 
@@ -339,6 +344,105 @@ class EpsilonGreedy(_Annealed):
         return tensordict
 
 
+class YieldExploration(TensorDictModuleBase):
+    """Makes finished agents next to a stuck agent step aside with probability ``prob``.
+
+    On its goal a wait costs nothing and any move costs, so the greedy policy and its
+    epsilon-greedy or Boltzmann perturbations (guided ones wait on the goal) almost never move a
+    finished agent. In a dense formation the last agents' shortest paths run through finished
+    ones, and the replay data then never shows that stepping aside ends the episode (the
+    "last-mile stall" of ``benchmarks/failure_modes.py``). This behaviour-only module gives
+    every agent that is on its goal and 4-adjacent to an agent off its goal a uniformly random
+    move (up, down, left or right; never a wait) with probability ``prob`` per step. It reads the
+    env's ``position`` and ``goal_distance`` (state the network never sees), changes only the
+    collected data, not the Q-learning target, and acts only when the exploration type is
+    ``RANDOM`` or unset, as the other exploration modules.
+
+    Args:
+        prob: per-step probability that a blocking finished agent takes a random move.
+
+    Keyword Args:
+        action_key: the action to overwrite (one-hot ``[B, M, A]`` or an index ``[B, M]``).
+        position_key: agents' cells ``[B, M, 2]``.
+        goal_distance_key: BFS distance to the current goal ``[B, M, 1]``.
+        action_space: ``"one-hot"`` or ``"categorical"`` (as :class:`GreedyAction`).
+        num_actions: ``A`` of index actions (one-hot actions carry it in their last dim).
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict({"agents": TensorDict({
+        ...     "action": torch.nn.functional.one_hot(torch.full((1, 3), 4), 5),  # all wait
+        ...     "position": torch.tensor([[[0, 0], [0, 1], [5, 5]]]),
+        ...     "goal_distance": torch.tensor([[[0.0], [2.0], [0.0]]])}, [1, 3])}, [1])
+        >>> YieldExploration(1.0)(td)["agents", "action"].argmax(-1)[0, 1:].tolist()  # 0 moves
+        [4, 4]
+        >>> bool(td["agents", "action"][0, 0, :4].sum() == 1)
+        True
+    """
+
+    def __init__(
+        self,
+        prob: float,
+        *,
+        action_key: NestedKey = ACTION_KEY,
+        position_key: NestedKey = POSITION_KEY,
+        goal_distance_key: NestedKey = GOAL_DISTANCE_KEY,
+        action_space: ActionSpace = "one-hot",
+        num_actions: int = 5,
+    ) -> None:
+        super().__init__()
+        if not 0.0 <= prob <= 1.0:
+            raise ValueError(f"yield_prob must lie in [0, 1], got {prob}")
+        _check_action_space(action_space)
+        self.prob = float(prob)
+        self.action_space = action_space
+        self.num_actions = int(num_actions)
+        self.in_keys = [action_key, position_key, goal_distance_key]
+        self.out_keys = [action_key]
+
+    @staticmethod
+    def blocking(position: torch.Tensor, goal_distance: torch.Tensor) -> torch.Tensor:
+        """``[B, M]`` bool: on its goal and 4-adjacent to an agent off its goal."""
+        d = goal_distance.squeeze(-1)
+        gap = (position.unsqueeze(-2) - position.unsqueeze(-3)).abs().sum(-1)  # [B, M, M]
+        stuck_next = ((gap == 1) & (d > 0).unsqueeze(-2)).any(-1)
+        return (d == 0) & stuck_next
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if not _explores() or self.prob == 0.0:
+            return tensordict
+        action = tensordict.get(self.in_keys[0])
+        position = tensordict.get(self.in_keys[1])
+        goal_distance = tensordict.get(self.in_keys[2])
+        shape = position.shape[:-1]
+        flip = self.blocking(position, goal_distance)
+        flip &= torch.rand(shape, device=position.device) < self.prob
+        move = torch.randint(4, shape, device=position.device)  # up, down, left, right
+        if self.action_space == "categorical":
+            tensordict.set(self.out_keys[0], torch.where(flip, move.to(action.dtype), action))
+            return tensordict
+        rand = torch.nn.functional.one_hot(move, action.shape[-1]).to(action.dtype)
+        tensordict.set(self.out_keys[0], torch.where(flip.unsqueeze(-1), rand, action))
+        return tensordict
+
+
+def exploration_module(policy: TensorDictModuleBase) -> _Annealed | None:
+    """The annealed exploration module of a :func:`make_mfq_policy` policy (``None``: greedy).
+
+    Example:
+        >>> from maif.modules import make_mfq_value_network
+        >>> net = make_mfq_value_network()
+        >>> type(exploration_module(make_mfq_policy(net, yield_prob=0.1))).__name__
+        'BoltzmannExploration'
+        >>> exploration_module(make_mfq_policy(net, exploration="greedy")) is None
+        True
+    """
+    for module in reversed(list(getattr(policy, "module", []))):
+        if isinstance(module, _Annealed):
+            return module
+    return None
+
+
 def make_mfq_policy(
     value_network: TensorDictModuleBase,
     *,
@@ -348,6 +452,7 @@ def make_mfq_policy(
     eps_init: float = 0.1,
     eps_end: float | None = None,
     guide: float = 0.0,
+    yield_prob: float = 0.0,
     annealing_num_steps: int = 1000,
     action_value_key: NestedKey = ACTION_VALUE_KEY,
     preference_key: NestedKey = PREFERENCE_KEY,
@@ -364,7 +469,10 @@ def make_mfq_policy(
         beta_init, beta_end: Boltzmann inverse temperature schedule.
         eps_init, eps_end: epsilon-greedy schedule.
         guide: share of epsilon-greedy's random actions that follow the shortest-path channels.
-        annealing_num_steps: steps of either schedule; the last module's ``step(n)`` advances it.
+        yield_prob: when > 0 (and not greedy), a :class:`YieldExploration` after the
+            exploration: finished agents next to a stuck agent step aside with this probability.
+        annealing_num_steps: steps of either schedule; :func:`exploration_module`'s
+            ``step(n)`` advances it.
         action_value_key, preference_key, action_key: keys.
         action_space: ``"one-hot"`` (``MAiFEnv``'s default) or ``"categorical"`` (index actions
             for ``MAiFEnv(categorical_actions=True)``).
@@ -404,5 +512,9 @@ def make_mfq_policy(
     elif exploration != "greedy":
         raise ValueError(
             f"unknown exploration {exploration!r}; choose 'greedy', 'boltzmann' or 'epsilon'"
+        )
+    if yield_prob > 0 and exploration != "greedy":
+        modules.append(
+            YieldExploration(yield_prob, action_key=action_key, action_space=action_space)
         )
     return TensorDictSequential(*modules)

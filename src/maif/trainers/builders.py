@@ -304,6 +304,7 @@ def make_policy(value_network, exploration: ExplorationConfig):
         eps_init=exploration.eps_init,
         eps_end=exploration.eps_end,
         guide=exploration.guide,
+        yield_prob=exploration.yield_prob,
         annealing_num_steps=exploration.annealing_frames,
     )
 

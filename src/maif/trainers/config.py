@@ -231,6 +231,7 @@ class ExplorationConfig:
     eps_init: float = 0.3  # epsilon-greedy start
     eps_end: float = 0.02  # epsilon-greedy end
     guide: float = 0.0  # share of epsilon's random actions that follow the shortest path
+    yield_prob: float = 0.0  # finished agents next to a stuck agent step aside (YieldExploration)
     annealing_frames: int = 200_000  # frames over which beta / epsilon anneal
 
 

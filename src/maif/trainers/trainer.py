@@ -35,6 +35,7 @@ from tqdm.auto import tqdm
 from maif.data.trajectories import TransitionWriter, prefill_buffer
 from maif.envs import find_shaping, preference_low
 from maif.metrics import path_metrics
+from maif.modules import exploration_module
 from maif.solvers.rollout import greedy_rollout
 from maif.trainers import builders
 from maif.trainers.checkpoint import (
@@ -306,7 +307,7 @@ class MFCEQTrainer:
         return data
 
     def _step_exploration(self, frames: int) -> float | None:
-        last = self.policy.module[-1] if hasattr(self.policy, "module") else None
+        last = exploration_module(self.policy)
         if last is not None and hasattr(last, "step"):
             last.step(frames)
             for name in ("beta", "epsilon"):
@@ -497,7 +498,7 @@ class MFCEQTrainer:
         return self.out_dir / "checkpoints" / "last.pt"
 
     def state_dict(self) -> dict:
-        last = self.policy.module[-1] if hasattr(self.policy, "module") else None
+        last = exploration_module(self.policy)
         explore = last._scheduler.state_dict() if hasattr(last, "_scheduler") else None
         return {
             "config": asdict(self.cfg),
@@ -553,7 +554,7 @@ class MFCEQTrainer:
                 f"{source} does not match this model or optimizer: {first}. {accepted}"
             ) from None
         ex = state["exploration"]
-        last = self.policy.module[-1] if hasattr(self.policy, "module") else None
+        last = exploration_module(self.policy)
         saved_kind = state.get("config", {}).get("exploration", {}).get("kind")
         if saved_kind is not None and saved_kind != self.cfg.exploration.kind:
             log.info(

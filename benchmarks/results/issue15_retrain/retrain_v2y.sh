@@ -1,0 +1,12 @@
+#!/bin/bash
+# issue 15, leg v2y (2026-12-18, third session, core 1): v2d's recipe (paired: same start, same
+# seed) with one change, exploration.yield_prob=0.1 -- a finished agent 4-adjacent to an agent off
+# its goal takes a random move with probability 0.1 per step (YieldExploration), against the
+# last-mile stall (finished agents never move in the behaviour data).
+cd "$(git rev-parse --show-toplevel)"
+OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 exec taskset -c 1 maif train experiment=default out_dir=runs/v2y \
+  init_from=runs/mfceq_v1.pt seed=3 progress=false \
+  'curriculum.levels=[{map_size:32,num_agents:10},{map_size:32,num_agents:20},{map_size:48,num_agents:16},{map_size:32,num_agents:30}]' \
+  curriculum.threshold=0.95 loss.homotopy_updates=1 exploration.eps_init=0.1 exploration.yield_prob=0.1 \
+  env.preference_low=0.8 env.preference_widen_frames=300000 \
+  eval.beta=50 eval.preference=0.8 collector.total_frames=8000000 checkpoint_every=10
