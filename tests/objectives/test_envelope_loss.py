@@ -162,13 +162,20 @@ def _q(net, agents: TensorDict, pref: torch.Tensor) -> torch.Tensor:
     return net(td)["agents", "action_value"][0]
 
 
-@pytest.mark.parametrize("double_q", [True, False])
-def test_envelope_target_equals_brute_force(double_q):
+@pytest.mark.parametrize(
+    "double_q, value_max", [(True, None), (False, None), (True, (None, 0.05)), (False, (0.1, None))]
+)
+def test_envelope_target_equals_brute_force(double_q, value_max):
     A, M, B, gamma = 3, 2, 3, 0.9
     extra = torch.tensor([[0.1, 0.9], [0.8, 0.2]])
     loss = make_loss(
-        num_actions=A, num_preferences=2, preference_sampler=FixedSampler(extra), double_q=double_q
+        num_actions=A,
+        num_preferences=2,
+        preference_sampler=FixedSampler(extra),
+        double_q=double_q,
+        value_max=value_max,
     )
+    bound = torch.tensor([float("inf") if b is None else b for b in value_max or (None, None)])
     # make the target network differ from the online one
     with torch.no_grad():
         for p in loss.target_value_network_params.values(True, True):
@@ -189,6 +196,8 @@ def test_envelope_target_equals_brute_force(double_q):
             q_tgt = [_q(net, data["next", "agents"][n], w) for w in W]
         if not double_q:
             q_sel = q_tgt
+        q_sel = [torch.minimum(q, bound) for q in q_sel]
+        q_tgt = [torch.minimum(q, bound) for q in q_tgt]
         a = data["agents", "action"][n].argmax(-1)
         r = data["next", "agents", "reward"][n].sum(0)
         for p, w in enumerate(W):
@@ -205,6 +214,26 @@ def test_envelope_target_equals_brute_force(double_q):
             torch.testing.assert_close(terms["target"][n, p], y.detach(), atol=1e-4, rtol=1e-4)
             torch.testing.assert_close(terms["prediction"][n, p], pred, atol=1e-4, rtol=1e-4)
             assert int(terms["choice"][n, p]) == q_star
+
+
+def test_value_max_clips_the_bootstrap_of_a_drifted_value():
+    data = make_transitions(4, 3)
+    loss = make_loss(num_preferences=2)
+    params = loss.target_value_network_params
+    out_bias = [k for k in params.keys(True, True) if k[-1] == "bias"][-1]  # [A * K]
+    with torch.no_grad():  # every target Q2 far above any return: -F^i is never positive
+        params[out_bias].view(-1, 2)[:, 1] += 100.0
+    free = loss.compute_td(data)["target"]
+    loss_b = make_loss(num_preferences=2, value_max=(None, 0.0))
+    loss_b.load_state_dict(loss.state_dict())
+    bounded = loss_b.compute_td(data)["target"]
+    team_r = data["next", "agents", "reward"].sum(-2).unsqueeze(1)
+    assert (free[..., 1] > team_r[..., 1] + 100).all()  # bootstraps the drifted values
+    torch.testing.assert_close(bounded[..., 1], team_r[..., 1].expand(4, 3))  # r + gamma * 0
+    with pytest.raises(ValueError, match="value_max"):
+        make_loss(value_max=())
+    with pytest.raises(ValueError, match="3 bounds"):
+        make_loss(value_max=(None, 0.0, 1.0)).compute_td(data)
 
 
 def test_terminated_has_no_bootstrap_truncated_has():

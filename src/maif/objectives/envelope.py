@@ -57,6 +57,16 @@ logger = logging.getLogger(__name__)
 PreferenceSampler = Callable[[Sequence[int], torch.device | None], torch.Tensor]
 
 
+def _value_bounds(value_max: Sequence[float | None] | None) -> torch.Tensor | None:
+    """``value_max`` as a ``[K]`` tensor (``inf`` where unbounded), or ``None``."""
+    if value_max is None:
+        return None
+    bounds = [float("inf") if b is None else float(b) for b in value_max]
+    if not bounds or any(b != b for b in bounds):
+        raise ValueError(f"value_max must list one bound (or None) per objective, got {value_max}")
+    return torch.tensor(bounds)
+
+
 def _gather_actions(q: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     """``q [..., A, K]`` at action ``index [...]`` -> ``[..., K]``."""
     idx = index[..., None, None].expand(*index.shape, 1, q.shape[-1])
@@ -85,6 +95,11 @@ class EnvelopeMeanFieldLoss(LossModule):
         use_prioritized_weights: use ``priority_weight`` from the input when present
             (``"auto"``), always (``True``) or never (``False``).
         check_inputs: validate shapes and that preferences lie on the simplex.
+        value_max: per objective, an upper bound of every agent's return (``None``: unbounded),
+            e.g. ``(None, 0.0)`` for MAiF, whose formation reward ``-F^i`` is never positive.
+            The envelope target clips the target and the selecting network's per-agent vector
+            values to it, so a value that drifted above what any return can reach is not
+            bootstrapped (nor picked by the envelope's max). Default: no bound.
 
     The output holds ``loss_a = (1 - zeta) L_A`` and ``loss_b = zeta L_B`` (their sum is ``L``;
     torchrl trainers sum the ``loss*`` entries), the unweighted ``l_a``, ``l_b`` and ``zeta``
@@ -170,6 +185,7 @@ class EnvelopeMeanFieldLoss(LossModule):
         reduction: str = "mean",
         use_prioritized_weights: str | bool = "auto",
         check_inputs: bool = True,
+        value_max: Sequence[float | None] | None = None,
     ) -> None:
         if not isinstance(value_network, TensorDictModuleBase):
             raise ValueError(
@@ -195,6 +211,7 @@ class EnvelopeMeanFieldLoss(LossModule):
         self.use_prioritized_weights = use_prioritized_weights
         self.check_inputs = check_inputs
         self.register_buffer("zeta", torch.tensor(float(zeta)))
+        self.register_buffer("value_max", _value_bounds(value_max), persistent=False)
         self._in_keys = None
         self.convert_to_functional(value_network, "value_network", create_target_params=True)
 
@@ -362,6 +379,16 @@ class EnvelopeMeanFieldLoss(LossModule):
         if bool((steps < 1).any()):
             raise ValueError(f"{key!r} must be >= 1, got {steps.min().item()}")
 
+    def _clip(self, q: torch.Tensor) -> torch.Tensor:
+        if self.value_max is None:
+            return q
+        if self.value_max.shape[0] != q.shape[-1]:
+            raise ValueError(
+                f"value_max has {self.value_max.shape[0]} bounds but the network gives "
+                f"{q.shape[-1]} objectives"
+            )
+        return torch.minimum(q, self.value_max.to(q.dtype))
+
     # ----------------------------------------------------------------- the loss
     @torch.no_grad()
     def envelope_target(
@@ -374,9 +401,13 @@ class EnvelopeMeanFieldLoss(LossModule):
             preferences: ``[N, P, K]``; row ``p`` is the training preference, and all ``P`` rows
                 are the candidates ``omega'``.
         """
-        q_tgt = self._action_values(next_td, preferences, self.target_value_network_params)
+        q_tgt = self._clip(
+            self._action_values(next_td, preferences, self.target_value_network_params)
+        )
         if self.double_q:
-            q_sel = self._action_values(next_td, preferences, self.value_network_params.data)
+            q_sel = self._clip(
+                self._action_values(next_td, preferences, self.value_network_params.data)
+            )
         else:
             q_sel = q_tgt
         N, Q = preferences.shape[:2]

@@ -312,7 +312,10 @@ def make_policy(value_network, exploration: ExplorationConfig):
 def make_loss(value_network, loss: LossConfig) -> EnvelopeMeanFieldLoss:
     """``EnvelopeMeanFieldLoss`` with its TD(0) value estimator carrying ``gamma``."""
     out = EnvelopeMeanFieldLoss(
-        value_network, num_preferences=loss.num_preferences, double_q=loss.double_q
+        value_network,
+        num_preferences=loss.num_preferences,
+        double_q=loss.double_q,
+        value_max=loss.value_max,
     )
     out.make_value_estimator(gamma=loss.gamma)
     return out

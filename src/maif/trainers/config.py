@@ -219,6 +219,9 @@ class LossConfig:
     homotopy_end: float = 1.0  # final zeta (paper: 1; DST evidence is stabler at 0.5)
     target_tau: float = 0.005  # SoftUpdate: target <- tau * online + (1 - tau) * target
     n_step: int = 1  # n-step TD targets (NStepReturns before the buffer); 1 = one-step TD
+    # per-objective upper bound of an agent's return, clipped in the envelope target; null =
+    # unbounded. [null, 0.0]: the formation reward -F^i is never positive, so Q2 <= 0
+    value_max: list[float | None] | None = None
 
 
 @dataclass
