@@ -37,30 +37,26 @@ log = logging.getLogger("compare_models")
 
 
 def row_key(record: dict) -> tuple:
-    """What makes two MFC-EQ rows comparable: group, setting, preference rule, shield."""
-    s = record["setting"]
-    setting = tuple(sorted((k, json.dumps(v)) for k, v in s.items()))
-    return (
-        record["group"],
-        setting,
-        record.get("option") or "preference",
-        record["param"],
-        record.get("shield"),
-    )
+    """What makes two MFC-EQ rows comparable: group, setting, row kind, preference rule.
+
+    ``paper_tables.py`` names a row's setting (``key``, e.g. ``"(32, 10)"``) and kind (``row``:
+    ``mfceq`` or ``mfceq_shield``); the setting dict and the solver options decide otherwise.
+    """
+    setting = record.get("key") or json.dumps(record["setting"], sort_keys=True)
+    options = json.dumps(record.get("solver_options") or {}, sort_keys=True)
+    kind = record.get("row", "mfceq")
+    return (record["group"], setting, kind, record.get("option") or "preference",
+            record["param"], options)  # fmt: skip
 
 
 def label(record: dict) -> str:
-    """A short name of a row: ``table2 32x32 M=20 mix_lambda=0.5 [shield]``."""
-    s = record["setting"]
-    parts = [record["group"], f"{s['map_size']}x{s['map_size']}", f"M={s['num_agents']}"]
-    if s.get("dynamic"):
-        parts.append("dynamic")
-    if s.get("layout", "paper") != "paper":
-        parts.append(s["layout"])
-    parts.append(f"{record.get('option') or 'preference'}={record['param']}")
-    if record.get("shield"):
-        parts.append(f"shield={record['shield']}")
-    return " ".join(parts)
+    """A short name of a row: ``table2 (32, 20) mfceq_shield mix_lambda=0.5``."""
+    setting = record.get("key")
+    if setting is None:
+        s = record["setting"]
+        setting = f"{s['map_size']}x{s['map_size']} M={s['num_agents']}"
+    option = record.get("option") or "preference"
+    return f"{record['group']} {setting} {record.get('row', 'mfceq')} {option}={record['param']}"
 
 
 def compare_rows(old: dict, new: dict, metric: str) -> dict:
@@ -88,8 +84,12 @@ def _load(path: Path) -> dict:
     records = json.loads(path.read_text())
     out = {}
     for r in records:
-        if r["solver"] == "mfceq":
-            out[row_key(r)] = r
+        if r["solver"] != "mfceq":
+            continue
+        k = row_key(r)
+        if k in out:
+            raise ValueError(f"{path}: two MFC-EQ rows named {label(r)!r}")
+        out[k] = r
     return out
 
 
