@@ -42,7 +42,9 @@ log = logging.getLogger("q_drift")
 
 def greedy_stats(action_value: torch.Tensor, preference: torch.Tensor) -> dict[str, float]:
     """Means over agent-states of the greedy action's vector values ``[N, M, A, 2]``."""
-    scalar = (action_value * preference).sum(-1)  # [N, M, A]
+    from maif.modules import scalarize
+
+    scalar = scalarize(action_value, preference)  # [N, M, A]
     best = scalar.argmax(-1, keepdim=True)
     chosen = action_value.gather(-2, best.unsqueeze(-1).expand(*best.shape, 2)).squeeze(-2)
     top2 = scalar.topk(2, -1).values
@@ -80,6 +82,8 @@ def collect_states(instances, network, preference: float, steps: int, every: int
 @torch.no_grad()
 def drift_row(network, states, preference: float, grid: int = 11) -> dict[str, float]:
     """:func:`greedy_stats` of ``network`` on ``states`` plus the envelope's ``optimism``."""
+    from maif.modules import scalarize
+
     pref = torch.tensor([preference, 1 - preference])
 
     def values(lam: float) -> torch.Tensor:
@@ -89,9 +93,9 @@ def drift_row(network, states, preference: float, grid: int = 11) -> dict[str, f
 
     own = values(preference)
     row = greedy_stats(own, pref)
-    best_own = (own * pref).sum(-1).amax(-1)
+    best_own = scalarize(own, pref).amax(-1)
     best_any = torch.stack(
-        [(values(float(w)) * pref).sum(-1).amax(-1) for w in torch.linspace(0, 1, grid)]
+        [scalarize(values(float(w)), pref).amax(-1) for w in torch.linspace(0, 1, grid)]
     ).amax(0)
     row["optimism"] = float((torch.maximum(best_any, best_own) - best_own).mean())
     return row

@@ -366,7 +366,6 @@ class YieldExploration(TensorDictModuleBase):
         position_key: agents' cells ``[B, M, 2]``.
         goal_distance_key: BFS distance to the current goal ``[B, M, 1]``.
         action_space: ``"one-hot"`` or ``"categorical"`` (as :class:`GreedyAction`).
-        num_actions: ``A`` of index actions (one-hot actions carry it in their last dim).
 
     Example:
         >>> from tensordict import TensorDict
@@ -388,7 +387,6 @@ class YieldExploration(TensorDictModuleBase):
         position_key: NestedKey = POSITION_KEY,
         goal_distance_key: NestedKey = GOAL_DISTANCE_KEY,
         action_space: ActionSpace = "one-hot",
-        num_actions: int = 5,
     ) -> None:
         super().__init__()
         if not 0.0 <= prob <= 1.0:
@@ -396,7 +394,6 @@ class YieldExploration(TensorDictModuleBase):
         _check_action_space(action_space)
         self.prob = float(prob)
         self.action_space = action_space
-        self.num_actions = int(num_actions)
         self.in_keys = [action_key, position_key, goal_distance_key]
         self.out_keys = [action_key]
 

@@ -308,7 +308,7 @@ class MFCEQTrainer:
 
     def _step_exploration(self, frames: int) -> float | None:
         last = exploration_module(self.policy)
-        if last is not None and hasattr(last, "step"):
+        if last is not None:
             last.step(frames)
             for name in ("beta", "epsilon"):
                 if hasattr(last, name):
@@ -499,7 +499,7 @@ class MFCEQTrainer:
 
     def state_dict(self) -> dict:
         last = exploration_module(self.policy)
-        explore = last._scheduler.state_dict() if hasattr(last, "_scheduler") else None
+        explore = last._scheduler.state_dict() if last is not None else None
         return {
             "config": asdict(self.cfg),
             "loss": self.loss.state_dict(),
@@ -565,7 +565,7 @@ class MFCEQTrainer:
             )
         elif ex["module"] is not None and last is not None:
             last.load_state_dict(ex["module"])
-            if ex["schedule"] is not None and hasattr(last, "_scheduler"):
+            if ex["schedule"] is not None:
                 last._scheduler.load_state_dict(ex["schedule"])
         self.homotopy.load_state_dict(state["homotopy"])
         self.curriculum.load_state_dict(state["curriculum"])
