@@ -38,7 +38,7 @@ mkdir -p "$out"
 evaluate shipped "$init"
 for arm in "${arms[@]}"; do
   # shellcheck disable=SC2086  # the overrides are meant to split into words
-  taskset -c "$core" maif train experiment=default out_dir="$out/$arm" overwrite=true seed=0 \
+  taskset -c "$core" maif train experiment=default env.num_envs=16 out_dir="$out/$arm" overwrite=true seed=0 \
     progress=false init_from="$init" \
     'curriculum.levels=[{map_size:32,num_agents:10}]' exploration.eps_init=0.1 \
     loss.homotopy_updates=1 eval.every=0 checkpoint_every=100 collector.total_frames=122880 \

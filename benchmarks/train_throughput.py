@@ -211,7 +211,9 @@ def main() -> None:
     p.add_argument("--frames", type=int, default=2048, help="frames per collection round")
     p.add_argument("--collectors", type=int, nargs="+", default=[1, 2])
     p.add_argument("--num-envs", type=int, nargs="+", default=[16, 64])
+    p.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], help="of the collection")
     p.add_argument("--skip-collection", action="store_true")
+    p.add_argument("--skip-learner", action="store_true")
     p.add_argument(
         "--compile", action="store_true", help="also fp32+compile and bf16+compile (minutes)"
     )
@@ -221,7 +223,6 @@ def main() -> None:
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     cfg = load_config([f"experiment={a.experiment}"])
-    lv = cfg.curriculum.levels[0]
     print(
         f"# train throughput, experiment={a.experiment}; "
         f"{platform.processor() or platform.machine()}, torch {torch.__version__}, "
@@ -239,6 +240,14 @@ def main() -> None:
     variants = ["before", "fp32", "bf16"]
     if a.compile:
         variants += ["fp32+compile", "bf16+compile"]
+    if not a.skip_learner:
+        learner_report(cfg, a, variants, peak, clock)
+    if not a.skip_collection:
+        collection_report(a)
+
+
+def learner_report(cfg, a, variants, peak, clock) -> None:
+    lv = cfg.curriculum.levels[0]
     print(
         "| batch | variant | updates/s | x before | x fp32 | GFLOP per update | GFLOP/s "
         "| % of fp32 peak | % of bf16 peak | first update (s) |\n"
@@ -258,22 +267,29 @@ def main() -> None:
                 f"{100 * gflops / peak['fp32']:.0f} % | {100 * gflops / peak['bf16']:.0f} % | "
                 f"{first:.1f} |"
             )
-    if a.skip_collection:
-        return
+
+
+def collection_report(a) -> None:
+    """Frames/s per (num_envs, collectors, precision); ``x first`` is the ratio to the first
+    ``--num-envs`` with the same collectors and precision."""
+    cfg = load_config([f"experiment={a.experiment}"])
+    lv = cfg.curriculum.levels[0]
     print(
         f"\ncollection, {lv.map_size}x{lv.map_size}, {lv.num_agents} agents, policy "
-        f"{cfg.exploration.kind}:\n\n| num_envs | collectors | precision | env frames/s | "
-        "agent-steps/s |\n|---|---|---|---|---|"
+        f"{cfg.exploration.kind}, preset num_envs {cfg.env.num_envs}:\n\n| num_envs | "
+        f"collectors | precision | env frames/s | agent-steps/s | x {a.num_envs[0]} envs |\n"
+        "|---|---|---|---|---|---|"
     )
     rates: dict[tuple, list[float]] = {}
-    keys = [(e, n, pr) for e in a.num_envs for n in a.collectors for pr in ("fp32", "bf16")]
+    keys = [(e, n, pr) for e in a.num_envs for n in a.collectors for pr in a.precisions]
     for _ in range(max(1, a.repeats // 2)):
         for key in keys:
             cfg_k = load_config([f"experiment={a.experiment}"])
             rates.setdefault(key, []).append(collect_rate(cfg_k, key[2], key[1], key[0], a.frames))
     for e, n, pr in keys:
         r = statistics.median(rates[(e, n, pr)])
-        print(f"| {e} | {n} | {pr} | {r:,.0f} | {r * lv.num_agents:,.0f} |")
+        first = statistics.median(rates[(a.num_envs[0], n, pr)])
+        print(f"| {e} | {n} | {pr} | {r:,.0f} | {r * lv.num_agents:,.0f} | {r / first:.2f} |")
 
 
 if __name__ == "__main__":

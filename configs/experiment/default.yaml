@@ -11,12 +11,16 @@
 # - eps_end=0.1: some exploration to the end, so stalled teams keep producing moves.
 # - a longer curriculum that ends at 48x48 / 16 agents (the Table I setting), judged on the
 #   greedy evaluations (curriculum.judge=eval): guided exploration alone solves every level.
+# - env.num_envs=64 (issue 14; the shipped models trained with 16): the policy's forward is
+#   small-batch bound, so 64 envs per collector collect 2.0-2.3x the frames/s of 16 on these 2
+#   cores (benchmarks/README.md, train_throughput.py); the leg scripts under
+#   benchmarks/results/ pin env.num_envs=16 where they ran with it.
 experiment: default
 out_dir: runs/default
 checkpoint_every: 20
 env:
   formation_size: 9
-  num_envs: 16
+  num_envs: 64
   shaping: 1.0
   shaping_kind: progress  # the undiscounted ProgressBonus that trained the shipped model
 curriculum:

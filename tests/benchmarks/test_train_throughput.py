@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import torch
@@ -50,3 +51,25 @@ def test_learner_section_reports_every_variant_on_the_cpu_clock():
     for rate, flops, first in res.values():
         assert rate > 0 and flops > 0 and first > 0
     assert res["before"][1] > res["fp32"][1]  # the split head saves FLOPs
+
+
+def test_collection_report_gives_each_size_its_ratio_to_the_first(capsys):
+    args = argparse.Namespace(
+        experiment="smoke",
+        num_envs=[2, 4],
+        collectors=[1],
+        precisions=["fp32"],
+        frames=16,
+        repeats=1,
+    )
+    tt.collection_report(args)
+    rows = [
+        r
+        for r in capsys.readouterr().out.splitlines()
+        if r.startswith("| 2 |") or r.startswith("| 4 |")
+    ]
+    assert len(rows) == 2
+    cells = [[c.strip() for c in r.strip("|").split("|")] for r in rows]
+    assert cells[0][:3] == ["2", "1", "fp32"] and cells[0][-1] == "1.00"
+    assert cells[1][:3] == ["4", "1", "fp32"] and float(cells[1][-1]) > 0
+    assert float(cells[1][3].replace(",", "")) > 0

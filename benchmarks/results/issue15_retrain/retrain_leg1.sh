@@ -3,7 +3,7 @@
 # issue 15 retrain, leg 1 (2026-12-18): fine-tune of the shipped model, core 0
 cd "$(git rev-parse --show-toplevel)"
 D=demos  # maif demonstrate sets, see benchmarks/README.md
-OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 exec taskset -c 0 maif train experiment=default out_dir=runs/v2 \
+OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 exec taskset -c 0 maif train experiment=default env.num_envs=16 out_dir=runs/v2 \
   init_from=runs/mfceq_v1.pt seed=1 progress=false \
   'curriculum.levels=[{map_size:32,num_agents:10},{map_size:32,num_agents:20},{map_size:48,num_agents:16},{map_size:32,num_agents:30},{map_size:64,num_agents:30}]' \
   env.shaping=0.5 exploration.eps_init=0.1 \

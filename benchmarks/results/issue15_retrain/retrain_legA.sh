@@ -5,7 +5,7 @@
 # otherwise), over the target settings; curriculum judged on the solver's Boltzmann policy at
 # network lam 0.8 (the shipped calibration's choice for MIX(0.5)), 16/16 needed to promote
 cd "$(git rev-parse --show-toplevel)"
-OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 exec taskset -c 0 maif train experiment=default out_dir=runs/v2 \
+OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 exec taskset -c 0 maif train experiment=default env.num_envs=16 out_dir=runs/v2 \
   init_from=runs/mfceq_v1.pt seed=1 progress=false \
   'curriculum.levels=[{map_size:32,num_agents:10},{map_size:32,num_agents:20},{map_size:48,num_agents:16},{map_size:32,num_agents:30},{map_size:64,num_agents:30}]' \
   curriculum.threshold=0.95 exploration.eps_init=0.1 loss.homotopy_updates=1 \

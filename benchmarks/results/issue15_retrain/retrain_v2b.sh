@@ -5,7 +5,7 @@
 # drifts from -6.6 to +2.9 and the collapse starts as it turns positive), in the target and in
 # the selecting network.
 cd "$(git rev-parse --show-toplevel)"
-OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 exec taskset -c 1 maif train experiment=default out_dir=runs/v2b \
+OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 exec taskset -c 1 maif train experiment=default env.num_envs=16 out_dir=runs/v2b \
   init_from=runs/mfceq_v1.pt seed=3 progress=false \
   'curriculum.levels=[{map_size:32,num_agents:10},{map_size:32,num_agents:20},{map_size:48,num_agents:16},{map_size:32,num_agents:30}]' \
   curriculum.threshold=0.95 loss.homotopy_updates=1 'loss.value_max=[null,0.0]' exploration.eps_init=0.1 \

@@ -6,7 +6,7 @@
 cd "$(git rev-parse --show-toplevel)"
 
 D=demos  # maif demonstrate sets, see benchmarks/README.md
-OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 exec taskset -c 0 maif train experiment=default out_dir=runs/v2c \
+OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 exec taskset -c 0 maif train experiment=default env.num_envs=16 out_dir=runs/v2c \
   init_from=runs/mfceq_v1.pt seed=2 progress=false \
   'curriculum.levels=[{map_size:32,num_agents:10},{map_size:32,num_agents:20},{map_size:48,num_agents:16},{map_size:32,num_agents:30}]' \
   curriculum.threshold=0.95 loss.homotopy_updates=1 \

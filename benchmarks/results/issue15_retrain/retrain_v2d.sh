@@ -4,7 +4,7 @@
 # model with the ablation's best single lever, exactly its row's recipe (the control's epsilon 0.1
 # behaviour policy + the preference curriculum: lam ~ U[low, 1), low 0.8 -> 0 over 300 k frames)
 cd "$(git rev-parse --show-toplevel)"
-OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 exec taskset -c 1 maif train experiment=default out_dir=runs/v2d \
+OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 exec taskset -c 1 maif train experiment=default env.num_envs=16 out_dir=runs/v2d \
   init_from=runs/mfceq_v1.pt seed=3 progress=false \
   'curriculum.levels=[{map_size:32,num_agents:10},{map_size:32,num_agents:20},{map_size:48,num_agents:16},{map_size:32,num_agents:30}]' \
   curriculum.threshold=0.95 loss.homotopy_updates=1 exploration.eps_init=0.1 \

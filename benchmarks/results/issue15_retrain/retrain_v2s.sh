@@ -3,7 +3,7 @@
 # scattered-start instances (the MovingAI-style layout) with v2d's recipe, to see whether one
 # model can learn them without losing the paper layout
 cd "$(git rev-parse --show-toplevel)"
-OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 exec taskset -c 0 maif train experiment=default out_dir=runs/v2s \
+OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 exec taskset -c 0 maif train experiment=default env.num_envs=16 out_dir=runs/v2s \
   init_from=runs/v2d/snap/0831.pt seed=4 progress=false \
   'curriculum.levels=[{map_size:32,num_agents:10,layout:scattered}]' \
   loss.homotopy_updates=1 exploration.eps_init=0.1 \

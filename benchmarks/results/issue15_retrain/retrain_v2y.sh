@@ -4,7 +4,7 @@
 # its goal takes a random move with probability 0.1 per step (YieldExploration), against the
 # last-mile stall (finished agents never move in the behaviour data).
 cd "$(git rev-parse --show-toplevel)"
-OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 exec taskset -c 1 maif train experiment=default out_dir=runs/v2y \
+OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 exec taskset -c 1 maif train experiment=default env.num_envs=16 out_dir=runs/v2y \
   init_from=runs/mfceq_v1.pt seed=3 progress=false \
   'curriculum.levels=[{map_size:32,num_agents:10},{map_size:32,num_agents:20},{map_size:48,num_agents:16},{map_size:32,num_agents:30}]' \
   curriculum.threshold=0.95 loss.homotopy_updates=1 exploration.eps_init=0.1 exploration.yield_prob=0.1 \
