@@ -4,9 +4,9 @@ Every instance set is written by ``maif generate`` (seeded, DESIGN §1 protocol)
 directory and read back with :func:`maif.data.load_instances`; every solver is built by
 :func:`maif.evaluation.solvers.make_solver` and run by :func:`maif.evaluation.runner.run_solver`,
 so each plan is validated and scored exactly as ``maif evaluate`` does. The learned policy
-(``mfceq``) plans a whole set in one batched greedy rollout (its ``solve_set``; the runtime per
-instance is the batch wall time over the batch size), the planners (``spp``, ``swarm``, ``jsa``)
-plan instance by instance in ``--workers`` processes.
+(``mfceq``) plans a whole set in one batched rollout of its Boltzmann policy (beta 50; its
+``solve_set``; the runtime per instance is the batch wall time over the batch size), the
+planners (``spp``, ``swarm``, ``jsa``) plan instance by instance in ``--workers`` processes.
 
 Each group writes ``paper_<group>.md`` (a markdown table with the paper's numbers beside ours,
 the command line and the machine at the top) and ``paper_<group>.png`` into ``--out``. Means
@@ -933,7 +933,8 @@ def header(title: str, args, num: int, instances: str | None = None) -> list[str
         f"{instances} "
         f"Planners: {args.time_limit:g} s per instance, {args.workers} worker(s); "
         f"MFC-EQ: {args.mfceq_time_limit:g} s limit (the rollout stops at 256 steps), one "
-        "batched greedy rollout per set on "
+        "batched rollout per set of the solver's Boltzmann policy (beta 50, greedy but for "
+        "near-ties) on "
         f"{args.device} (runtime per instance = batch wall time / instances). "
         "Every plan is validated as in `maif evaluate`.",
         "",
