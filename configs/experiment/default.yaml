@@ -12,9 +12,9 @@
 # - a longer curriculum that ends at 48x48 / 16 agents (the Table I setting), judged on the
 #   greedy evaluations (curriculum.judge=eval): guided exploration alone solves every level.
 # - env.num_envs=64 (issue 14; the shipped models trained with 16): the policy's forward is
-#   small-batch bound, so 64 envs per collector collect 2.0-2.3x the frames/s of 16 on these 2
-#   cores (benchmarks/README.md, train_throughput.py); the leg scripts under
-#   benchmarks/results/ pin env.num_envs=16 where they ran with it.
+#   small-batch bound, so 64 envs per collector collect 1.8-2.5x (1 collector) / 2.1-2.6x (2)
+#   the frames/s of 16 on these 2 cores (benchmarks/README.md, train_throughput.py); the leg
+#   scripts under benchmarks/results/ pin env.num_envs=16 where they ran with it.
 experiment: default
 out_dir: runs/default
 checkpoint_every: 20
