@@ -222,13 +222,21 @@ def main() -> None:
     )
     a = p.parse_args()
     torch.set_num_threads(a.threads)
-    cfg = load_config([f"experiment={a.experiment}"])
     print(
         f"# train throughput, experiment={a.experiment}; "
         f"{platform.processor() or platform.machine()}, torch {torch.__version__}, "
         f"{a.threads} thread(s), medians of {a.repeats} interleaved rounds, "
         f"learner clock {a.clock}\n"
     )
+    if not a.skip_learner:
+        learner_report(a)
+    if not a.skip_collection:
+        collection_report(a)
+
+
+def learner_report(a) -> None:
+    """Updates/s and GFLOP/s of each learner variant beside the machine's matmul peaks."""
+    cfg = load_config([f"experiment={a.experiment}"])
     clock = time.thread_time if a.clock == "cpu" else time.perf_counter
     peak = {
         dt: matmul_peak(d, clock=clock)
@@ -240,13 +248,6 @@ def main() -> None:
     variants = ["before", "fp32", "bf16"]
     if a.compile:
         variants += ["fp32+compile", "bf16+compile"]
-    if not a.skip_learner:
-        learner_report(cfg, a, variants, peak, clock)
-    if not a.skip_collection:
-        collection_report(a)
-
-
-def learner_report(cfg, a, variants, peak, clock) -> None:
     lv = cfg.curriculum.levels[0]
     print(
         "| batch | variant | updates/s | x before | x fp32 | GFLOP per update | GFLOP/s "
