@@ -695,6 +695,21 @@ def _log_row(record: dict, extra: dict | None, prefix: str = "", suffix: str = "
     )
 
 
+def network_preference(solver, td) -> float | None:
+    """The network preference a learned solver runs a set at (one per set: per-layout tables
+    pick by the instances' start layout, and a table's set is of one layout); ``None`` where
+    the set's instances run at different ones.
+
+    Example:
+        >>> from maif.envs import InstanceGenerator
+        >>> from maif.solvers.learned import MFCEQSolver
+        >>> network_preference(MFCEQSolver(preference=0.8), InstanceGenerator(8, 2, 2).sample(2))
+        0.8
+    """
+    lams = set(solver.network_preferences(td))
+    return lams.pop() if len(lams) == 1 else None
+
+
 def evaluate(
     name: str,
     param: float,
@@ -752,7 +767,7 @@ def evaluate(
     t0 = time.perf_counter()
     res = run_solver(solver, td, workers=args.workers, progress=False)
     wall_s = time.perf_counter() - t0
-    pref = getattr(solver, "preference", None) if option is not None else None
+    pref = network_preference(solver, td) if option is not None else None
     out = row_record(name, param, res.rows, res.statuses, wall_s, option, extra, pref)
     _log_row(out, extra)
     if cache is not None:
@@ -1146,7 +1161,9 @@ def row_param(record: dict, label: str) -> str:
         'mix_lambda 0.5 -> net lam 0.8'
     """
     if record.get("option") == "mix_lambda":
-        return f"mix_lambda {record['param']:g} -> net lam {record['network_preference']:g}"
+        pref = record.get("network_preference")
+        net = "net lam per start layout" if pref is None else f"net lam {pref:g}"
+        return f"mix_lambda {record['param']:g} -> {net}"
     return f"{label} {record['param']:g}"
 
 
@@ -1338,10 +1355,11 @@ def run_movingai(args, records: list[dict]) -> tuple[list[str], dict]:
     key = f"{H}x{W}, M={M}"
     rows, points, mfceq = [], [], None
     for name, param in TABLE_SOLVERS:
-        r = evaluate(name, param, td, args, set_name=set_name)
+        option = args.mfceq_option if name == "mfceq" else None  # as in Tables II-IV
+        r = evaluate(name, param, td, args, option=option, set_name=set_name)
         records.append({"group": "movingai", "key": key, **r})
         rows.append(
-            [key, f"{LABEL[name]} ({PARAM_LABEL[name]} {param:g})", *ours_cells(r["summary"])]
+            [key, f"{LABEL[name]} ({row_param(r, PARAM_LABEL[name])})", *ours_cells(r["summary"])]
         )
         points.append((key, name, r["summary"], None))
         mfceq = r["summary"] if name == "mfceq" else mfceq
@@ -1351,8 +1369,8 @@ def run_movingai(args, records: list[dict]) -> tuple[list[str], dict]:
     lines += [
         f"Settings: {H} x {W}, density 0.1, M = {M}; the desired formation is the goal shape, so "
         f"agents start out of formation (mean F(0) = {F0:.2f} over the {n} instances; F_avg "
-        "counts it). MFC-EQ lam = 0.5, SPP lam = 0.5, SWARM w = 1.0. The paper has no such "
-        "table.",
+        f"counts it). MFC-EQ {MFCEQ_OPTION_TEXT[args.mfceq_option]}, SPP lam = 0.5, SWARM "
+        "w = 1.0. The paper has no such table.",
         "",
         *md_table(["instances", "solver", *OURS_HEAD], rows),
         "",

@@ -9,6 +9,7 @@ import pytest
 
 from benchmarks import paper_tables as pt
 from benchmarks import planners
+from maif.evaluation.solvers import make_solver
 from maif.trainers.cli import train_main
 
 
@@ -183,8 +184,10 @@ def test_movingai_group_end_to_end_with_the_shipped_model(tmp_path):
     assert "`maif generate layout=scattered map_size=32 agents=10 density=0.1`" in md
     head, rows = _table(md)
     assert head == ["instances", "solver", *pt.OURS_HEAD]
+    # MFC-EQ runs as in Tables II-IV: mix_lambda 0.5, the shipped model's calibrated choice
+    lam = make_solver("mfceq", mix_lambda=0.5).preference
     assert [r[:2] for r in rows] == [
-        ["32x32, M=10", "MFC-EQ (lam 0.5)"],
+        ["32x32, M=10", f"MFC-EQ (mix_lambda 0.5 -> net lam {lam:g})"],
         ["32x32, M=10", "SPP (lam 0.5)"],
         ["32x32, M=10", "SWARM (w 1)"],
     ]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 
 import pytest
+import torch
 
 from maif.data import save_instances
 from maif.envs import InstanceGenerator
@@ -15,6 +16,8 @@ from maif.trainers.calibration import (
     PreferenceCalibration,
     analytic_network_preference,
     calibrate_main,
+    calibration_of,
+    start_layouts,
 )
 from maif.trainers.checkpoint import read_checkpoint, write_checkpoint
 
@@ -102,3 +105,96 @@ def test_mix_lambda_through_the_solver_and_maif_calibrate(tmp_path):
         calibrate_main([f"checkpoint={out}", f"instances={insts}", f"out={out}", "overwrite=true"])
     with pytest.raises(ValueError, match="unknown key"):
         calibrate_main([f"checkpoint={out}", "instance=x", "out=y"])
+
+
+def _instances(starts, goals):
+    from tensordict import TensorDict
+
+    s, g = torch.tensor([starts]), torch.tensor([goals])
+    return TensorDict(
+        {"grid": torch.zeros(1, 6, 6, dtype=torch.bool), "starts": s, "goals": g}, [1]
+    )
+
+
+def test_start_layouts_tell_a_translated_formation_from_a_scattered_one():
+    paper = InstanceGenerator(10, 3, 3, seed=0).sample(3)
+    scattered = InstanceGenerator(10, num_agents=3, seed=0, layout="scattered").sample(3)
+    assert start_layouts(torch.cat([paper, scattered])) == ["paper"] * 3 + ["scattered"] * 3
+    # the same cells with two goals swapped: the shape is kept, the formation is not
+    assert start_layouts(_instances([[0, 0], [0, 1]], [[4, 4], [4, 5]])) == ["paper"]
+    assert start_layouts(_instances([[0, 0], [0, 1]], [[4, 5], [4, 4]])) == ["scattered"]
+
+
+def test_calibration_of_prefers_the_layouts_own_table():
+    general, own = _table().to_dict(), _table(preferences=(0.1, 0.2, 0.3, 0.4)).to_dict()
+    state = {"calibration": general, "calibration_by_layout": {"scattered": own}}
+    assert calibration_of(state, "scattered").preferences == (0.1, 0.2, 0.3, 0.4)
+    assert calibration_of(state, "paper") == calibration_of(state) == _table()
+    assert calibration_of({"calibration_by_layout": {"scattered": own}}, "paper") is None
+    with pytest.raises(ValueError, match="layout must be one of paper, scattered .*got 'corner'"):
+        calibration_of(state, "corner")
+    with pytest.raises(ValueError, match=r"keyed by paper, scattered, got \['dense'\]"):
+        calibration_of({"calibration_by_layout": {"dense": own}}, "paper")
+
+
+def test_the_solver_runs_each_instance_at_its_layouts_preference(tmp_path):
+    state = read_checkpoint(PACKAGED_CHECKPOINT)
+    state.pop("maif_checkpoint")
+    # hand-made tables: the general one picks 0.9 for MIX(0.5), the scattered one 0.3
+    state["calibration"] = _table().to_dict()
+    cheap = _table(success_rate=(1.0,) * 4, makespan=(10.0, 60.0, 55.0, 50.0))  # 0.3: MIX 5.5
+    state["calibration_by_layout"] = {"scattered": cheap.to_dict()}
+    ck = str(write_checkpoint(state, tmp_path / "two_tables.pt"))
+    paper = InstanceGenerator(10, 3, 3, seed=1).sample(3)
+    scattered = InstanceGenerator(10, num_agents=3, seed=1, layout="scattered").sample(2)
+    mixed = torch.cat([paper[:2], scattered, paper[2:]])
+    solver = make_solver("mfceq", checkpoint=ck, mix_lambda=0.5, max_steps=24)
+    assert (solver.preference, solver.preference_rule) == (0.9, "calibrated")
+    assert solver.layout_preferences == {
+        "paper": (0.9, "calibrated"),
+        "scattered": (0.3, "calibrated for the scattered layout"),
+    }
+    assert solver.network_preferences(mixed) == [0.9, 0.9, 0.3, 0.3, 0.9]
+    plans = solver.solve_set(mixed)
+    # each instance's plan is the one of its layout's preference, in the set's order
+    at = {
+        lam: make_solver("mfceq", checkpoint=ck, preference=lam, max_steps=24) for lam in (0.3, 0.9)
+    }
+    expected = at[0.9].solve_set(paper), at[0.3].solve_set(scattered)
+    for got, want in zip(plans, [*expected[0][:2], *expected[1], expected[0][2]], strict=True):
+        assert got.status == want.status
+        if want.paths is not None:
+            assert (got.paths == want.paths).all()
+
+
+@pytest.mark.slow
+def test_maif_calibrate_layout_keeps_the_other_tables(tmp_path):
+    paper, scattered = tmp_path / "paper", tmp_path / "scattered"
+    save_instances(InstanceGenerator(8, 2, 2, seed=0).sample(2), paper)
+    save_instances(
+        InstanceGenerator(8, num_agents=2, seed=0, layout="scattered").sample(2), scattered
+    )
+    common = ["preferences=[0.2,0.9]", "beta=null"]
+    general = tmp_path / "general.pt"
+    assert calibrate_main([f"instances={paper}", f"out={general}", *common]) == 0
+    both = tmp_path / "both.pt"
+    argv = [f"checkpoint={general}", f"instances={scattered}", "layout=scattered", f"out={both}"]
+    assert calibrate_main([*argv, *common]) == 0
+    state = read_checkpoint(both)
+    assert state["calibration"] == read_checkpoint(general)["calibration"]
+    assert set(state["calibration_by_layout"]) == {"scattered"}
+    assert state["calibration_by_layout"]["scattered"]["source"] == str(scattered)
+    with pytest.raises(
+        ValueError, match=r"layout=paper: 2 of the 2 instances .* \(first: instance 0\)"
+    ):
+        calibrate_main(
+            [
+                f"checkpoint={general}",
+                f"instances={scattered}",
+                "layout=paper",
+                f"out={tmp_path / 'x.pt'}",
+                *common,
+            ]
+        )
+    with pytest.raises(ValueError, match="layout must be one of paper, scattered"):
+        calibrate_main([f"instances={paper}", "layout=random", f"out={tmp_path / 'y.pt'}"])

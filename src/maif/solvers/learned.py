@@ -24,6 +24,7 @@ import logging
 from pathlib import Path
 
 import numpy as np
+import torch
 from tensordict import TensorDictBase
 
 from maif.solvers.protocol import Plan
@@ -92,15 +93,29 @@ def load_policy_network(checkpoint: str | Path, device: str = "cpu"):
     return net.to(device).eval(), int(fov)
 
 
-def _preference_for(checkpoint: str, mix_lambda: float) -> tuple[float, str]:
-    """The network preference for ``MIX(mix_lambda)`` and the rule that chose it."""
-    from maif.trainers.calibration import analytic_network_preference, calibration_of
+def _preferences_for(checkpoint: str, mix_lambda: float) -> dict:
+    """``{layout: (network preference, rule)}`` for ``MIX(mix_lambda)``, with the general
+    choice under ``None``: each layout's own table, else the general one, else the analytic map.
+    """
+    from maif.trainers.calibration import (
+        CALIBRATION_LAYOUTS,
+        analytic_network_preference,
+        calibration_of,
+    )
     from maif.trainers.checkpoint import read_checkpoint
 
-    table = calibration_of(read_checkpoint(checkpoint))
-    if table is None:
-        return analytic_network_preference(mix_lambda), "analytic"
-    return table.network_preference(mix_lambda), "calibrated"
+    state = read_checkpoint(checkpoint)
+    general = calibration_of(state)
+    out = {}
+    for layout in (None, *CALIBRATION_LAYOUTS):
+        table = calibration_of(state, layout)
+        if table is None:
+            out[layout] = (analytic_network_preference(mix_lambda), "analytic")
+        else:
+            own = layout is not None and table != general
+            rule = f"calibrated for the {layout} layout" if own else "calibrated"
+            out[layout] = (table.network_preference(mix_lambda), rule)
+    return out
 
 
 class MFCEQSolver:
@@ -113,7 +128,10 @@ class MFCEQSolver:
         mix_lambda: instead of ``preference``, the trade-off ``MIX(mix_lambda)`` to minimise:
             the network preference is then picked by the checkpoint's calibration table, or
             by the analytic map when it has none (:mod:`maif.trainers.calibration`); the
-            choice is logged and kept as ``preference`` / ``preference_rule``.
+            general choice is logged and kept as ``preference`` / ``preference_rule``. Where
+            the checkpoint carries a table for a start layout (``maif calibrate layout=...``),
+            each instance of that layout runs at its table's choice instead
+            (:meth:`network_preferences`; ``layout_preferences`` holds them).
         beta: the paper's Boltzmann policy ``softmax(beta * omega^T Q)`` (default 50: greedy
             but for near-ties, which it breaks at random, seeded); ``None`` for the greedy
             policy.
@@ -173,24 +191,63 @@ class MFCEQSolver:
         self.network, self.fov = load_policy_network(self.checkpoint, device)
         self.mix_lambda = None if mix_lambda is None else float(mix_lambda)
         self.preference_rule = "given"
+        #: ``{start layout: (network preference, rule)}`` (maif.trainers.calibration)
+        self.layout_preferences: dict[str, tuple[float, str]] = {}
         if self.mix_lambda is not None:
-            self.preference, self.preference_rule = _preference_for(
-                self.checkpoint, self.mix_lambda
-            )
+            chosen = _preferences_for(self.checkpoint, self.mix_lambda)
+            self.preference, self.preference_rule = chosen.pop(None)
+            self.layout_preferences = chosen
             logger.info(
-                "solver.mix_lambda=%g -> network preference %g (%s rule)",
+                "solver.mix_lambda=%g -> network preference %g (%s rule)%s",
                 self.mix_lambda,
                 self.preference,
                 self.preference_rule,
+                "".join(
+                    f"; {layout} instances: {lam:g} ({rule} rule)"
+                    for layout, (lam, rule) in chosen.items()
+                    if rule != self.preference_rule
+                ),
             )
+
+    def network_preferences(self, instances: TensorDictBase) -> list[float]:
+        """The network preference each instance of a set runs at: its start layout's
+        (``layout_preferences``), else ``preference``.
+
+        Example:
+            >>> from maif.envs import InstanceGenerator
+            >>> MFCEQSolver(preference=0.8).network_preferences(
+            ...     InstanceGenerator(12, 3, 3, seed=0).sample(2))
+            [0.8, 0.8]
+        """
+        n = instances.shape[0]
+        lams = {lam for lam, _ in self.layout_preferences.values()}
+        if not lams or lams == {self.preference}:
+            return [self.preference] * n
+        from maif.trainers.calibration import start_layouts
+
+        return [
+            self.layout_preferences.get(layout, (self.preference, ""))[0]
+            for layout in start_layouts(instances)
+        ]
 
     def solve_set(self, instances: TensorDictBase) -> list[Plan]:
         """One :class:`~maif.solvers.protocol.Plan` per instance (``"failed"`` where the
-        agents are not all on their goals after ``max_steps``)."""
+        agents are not all on their goals after ``max_steps``); the instances of each network
+        preference (:meth:`network_preferences`) are rolled out together."""
+        lams = self.network_preferences(instances)
+        plans: list[Plan | None] = [None] * instances.shape[0]
+        for lam in sorted(set(lams)):
+            index = [i for i, value in enumerate(lams) if value == lam]
+            group = instances if len(index) == len(lams) else instances[torch.tensor(index)]
+            for i, plan in zip(index, self._solve_at(group, lam), strict=True):
+                plans[i] = plan
+        return plans
+
+    def _solve_at(self, instances: TensorDictBase, lam: float) -> list[Plan]:
         out = policy_rollout(
             self.network,
             instances,
-            lam=self.preference,
+            lam=lam,
             max_steps=self.max_steps,
             fov=self.fov,
             batch_size=self.batch_size,

@@ -18,6 +18,15 @@ at ``MIX(0.07)``, and ``MIX(0.5)`` corresponds to ``lam = 0.93``. Two rules turn
 raw network input. ``maif calibrate checkpoint=IN instances=DIR out=OUT.pt`` measures a table and
 writes a copy of the checkpoint that carries it (the input is never modified).
 
+**Per start layout.** The best preference depends on the instances: where the agents start in
+the goal formation (the paper's protocol, ``F(0) = 0``) the formation term is a few cells per
+agent, where they start scattered (MovingAI-style scenarios) it is ~20, so one table measured on
+one kind misplaces the other. :func:`start_layouts` tells the two apart from the instance alone
+(``"paper"``: every goal is its start shifted by one common offset; else ``"scattered"``).
+``maif calibrate ... layout=scattered`` stores a table for that layout only (every validation
+instance must be of it) beside the checkpoint's others, and the solver then runs each instance at
+the preference of its layout's table, falling back to the general table, then to the analytic map.
+
 Example:
     >>> from maif.trainers.calibration import PreferenceCalibration, analytic_network_preference
     >>> round(analytic_network_preference(0.5), 3)
@@ -42,6 +51,7 @@ import torch
 from tensordict import TensorDictBase
 
 __all__ = [
+    "CALIBRATION_LAYOUTS",
     "DEFAULT_CALIBRATION_PREFERENCES",
     "MOVE_COST",
     "PreferenceCalibration",
@@ -49,6 +59,7 @@ __all__ = [
     "calibrate_preferences",
     "calibrate_main",
     "calibration_of",
+    "start_layouts",
     "HELP",
 ]
 
@@ -59,6 +70,30 @@ MOVE_COST = 0.075
 
 #: The grid of network preferences a calibration evaluates (0, 0.05, ..., 1).
 DEFAULT_CALIBRATION_PREFERENCES = tuple(round(k / 20, 2) for k in range(21))
+
+#: The start layouts a checkpoint may carry a table of its own for (:func:`start_layouts`).
+CALIBRATION_LAYOUTS = ("paper", "scattered")
+
+#: The checkpoint key of the per-layout tables (``{layout: table}``; ``"calibration"`` holds the
+#: general one).
+LAYOUT_TABLES_KEY = "calibration_by_layout"
+
+
+def start_layouts(instances: TensorDictBase) -> list[str]:
+    """Each instance's start layout: ``"paper"`` where the agents start in the goal formation
+    (every goal is its start shifted by one common offset, so ``F(0) = 0``: DESIGN §1's
+    protocol), else ``"scattered"``.
+
+    Example:
+        >>> from maif.envs import InstanceGenerator
+        >>> start_layouts(InstanceGenerator(12, 3, 3, seed=0).sample(2))
+        ['paper', 'paper']
+        >>> start_layouts(InstanceGenerator(12, num_agents=3, seed=0, layout="scattered").sample(1))
+        ['scattered']
+    """
+    offsets = instances["goals"] - instances["starts"]  # [N, M, 2]
+    same = (offsets == offsets[:, :1]).all(-1).all(-1)
+    return ["paper" if s else "scattered" for s in same.tolist()]
 
 
 def _check_mix_lambda(mix_lambda: float) -> float:
@@ -259,8 +294,43 @@ def calibrate_preferences(
     )
 
 
-def calibration_of(state: dict) -> PreferenceCalibration | None:
-    """The table stored in a checkpoint's state, if any."""
+def _check_layout(layout: str) -> str:
+    if layout not in CALIBRATION_LAYOUTS:
+        raise ValueError(
+            f"layout must be one of {', '.join(CALIBRATION_LAYOUTS)} (maif.trainers.calibration."
+            f"start_layouts), got {layout!r}"
+        )
+    return layout
+
+
+def _layout_tables(state: dict) -> dict:
+    tables = state.get(LAYOUT_TABLES_KEY) or {}
+    if not isinstance(tables, dict) or not set(tables) <= set(CALIBRATION_LAYOUTS):
+        raise ValueError(
+            f"malformed {LAYOUT_TABLES_KEY!r} in the checkpoint: expected a dict keyed by "
+            f"{', '.join(CALIBRATION_LAYOUTS)}, got "
+            f"{sorted(tables) if isinstance(tables, dict) else type(tables).__name__}"
+        )
+    return tables
+
+
+def calibration_of(state: dict, layout: str | None = None) -> PreferenceCalibration | None:
+    """The table a checkpoint's state holds for instances of ``layout``: the layout's own
+    (``maif calibrate layout=...``), else the general one; ``None`` without either.
+
+    Example:
+        >>> table = PreferenceCalibration((0.9,), (1.0,), (50.0,), (3.0,), 8).to_dict()
+        >>> state = {"calibration": table, "calibration_by_layout": {
+        ...     "scattered": {**table, "preferences": [0.8]}}}
+        >>> calibration_of(state, "scattered").preferences, calibration_of(state).preferences
+        ((0.8,), (0.9,))
+        >>> calibration_of(state, "paper").preferences  # no table of its own: the general one
+        (0.9,)
+    """
+    if layout is not None:
+        data = _layout_tables(state).get(_check_layout(layout))
+        if data is not None:
+            return PreferenceCalibration.from_dict(data)
     data = state.get("calibration")
     return None if data is None else PreferenceCalibration.from_dict(data)
 
@@ -269,7 +339,7 @@ def HELP():  # noqa: N802 - the command's help, as maif.cli reads it
     from maif.cli import REQUIRED, CommandHelp
 
     return CommandHelp(
-        usage="calibrate [checkpoint=IN] instances=DIR out=OUT.pt [key=value ...]",
+        usage="calibrate [checkpoint=IN] instances=DIR out=OUT.pt [layout=L] [key=value ...]",
         purpose="Run a checkpoint's policy on a validation set at a grid of network preferences "
         "and write a copy of the checkpoint that carries the table (success, makespan, F_avg per "
         "preference); maif evaluate solver=mfceq solver.mix_lambda=MU then runs the preference "
@@ -279,20 +349,31 @@ def HELP():  # noqa: N802 - the command's help, as maif.cli reads it
             ("instances", REQUIRED, "the validation instance set (keep it apart from test sets)"),
             ("out", REQUIRED, "the calibrated checkpoint to write"),
             ("preferences", "[0.0,0.05,...,1.0]", "network preferences to evaluate"),
+            (
+                "layout",
+                "none (a general table)",
+                "paper | scattered: a table for instances of that start layout only (the solver "
+                "runs each instance at its layout's table, else the general one); every "
+                "validation instance must be of it",
+            ),
             ("beta", 50, "Boltzmann inverse temperature of the execution (null: greedy)"),
             ("seed", 0, "seed of the Boltzmann sampling"),
             ("overwrite", False, "replace an existing out"),
         ],
         examples=[
-            "maif calibrate instances=sets/val out=runs/calibrated.pt preferences=[0.5,0.9,1.0]"
+            "maif calibrate instances=sets/val out=runs/calibrated.pt preferences=[0.5,0.9,1.0]",
+            "maif calibrate checkpoint=runs/calibrated.pt instances=sets/valsc layout=scattered "
+            "out=runs/calibrated2.pt",
         ],
     )
 
 
 def calibrate_main(argv: Sequence[str]) -> int:
     """``maif calibrate [checkpoint=IN] instances=DIR out=OUT.pt [preferences=0,0.1,...]
-    [beta=50|null] [seed=0] [overwrite=true]``: measure a preference table on a validation
-    set and write a copy of the checkpoint that carries it (``solver.mix_lambda`` then uses it).
+    [layout=paper|scattered] [beta=50|null] [seed=0] [overwrite=true]``: measure a preference
+    table on a validation set and write a copy of the checkpoint that carries it
+    (``solver.mix_lambda`` then uses it); with ``layout`` the table is that layout's, kept
+    beside the checkpoint's other tables.
     """
     from maif.cli import is_help, parse_key_values, print_help
     from maif.data import load_instances
@@ -301,7 +382,7 @@ def calibrate_main(argv: Sequence[str]) -> int:
 
     if is_help(argv):
         return print_help("calibrate")
-    known = ["beta", "checkpoint", "instances", "out", "overwrite", "preferences", "seed"]
+    known = ["beta", "checkpoint", "instances", "layout", "out", "overwrite", "preferences", "seed"]
     opts, _ = parse_key_values(argv, known, raw_keys=known, solver_options=False)
     missing = [k for k in ("instances", "out") if k not in opts]
     if missing:
@@ -317,10 +398,20 @@ def calibrate_main(argv: Sequence[str]) -> int:
         prefs = tuple(float(x) for x in opts["preferences"].strip("[]").split(","))
     beta_text = opts.get("beta", "50")
     beta = None if beta_text.lower() in ("null", "none") else float(beta_text)
+    layout = None if "layout" not in opts else _check_layout(opts["layout"])
+    instances = load_instances(opts["instances"])
+    if layout is not None:
+        other = [i for i, kind in enumerate(start_layouts(instances)) if kind != layout]
+        if other:
+            raise ValueError(
+                f"layout={layout}: {len(other)} of the {instances.shape[0]} instances of "
+                f"{opts['instances']!r} are not of that start layout (first: instance "
+                f"{other[0]}); calibrate each layout on a set of its own"
+            )
     network, fov = load_policy_network(src)
     cal = calibrate_preferences(
         network,
-        load_instances(opts["instances"]),
+        instances,
         fov=fov,
         preferences=prefs,
         beta=beta,
@@ -329,7 +420,10 @@ def calibrate_main(argv: Sequence[str]) -> int:
     )
     state = read_checkpoint(src)
     state.pop("maif_checkpoint", None)
-    state["calibration"] = cal.to_dict()
+    if layout is None:
+        state["calibration"] = cal.to_dict()
+    else:
+        state[LAYOUT_TABLES_KEY] = {**_layout_tables(state), layout: cal.to_dict()}
     write_checkpoint(state, out)
     if all(m is None for m in cal.makespan):
         log.warning(
@@ -342,6 +436,10 @@ def calibrate_main(argv: Sequence[str]) -> int:
             f"MIX({mu:g}) -> lam {cal.network_preference(mu):g}" for mu in (0.1, 0.3, 0.5, 0.7, 0.9)
         )
     log.info(
-        "wrote %s with a calibration table over %d instances: %s", out, cal.num_instances, picks
+        "wrote %s with a %s calibration table over %d instances: %s",
+        out,
+        "general" if layout is None else f"{layout}-layout",
+        cal.num_instances,
+        picks,
     )
     return 0
