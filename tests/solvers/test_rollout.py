@@ -23,3 +23,24 @@ def test_boltzmann_rollouts_are_seeded():
     assert not torch.equal(a, policy_rollout(net, insts, max_steps=12, beta=0.5, seed=2)["paths"])
     with pytest.raises(ValueError, match="beta"):
         policy_rollout(net, insts, max_steps=2, beta=0.0)
+
+
+def test_finished_envs_sit_out_of_the_policy():
+    from maif.solvers.learned import PACKAGED_CHECKPOINT, load_policy_network
+
+    net, fov = load_policy_network(PACKAGED_CHECKPOINT)
+    insts = InstanceGenerator(16, 4, 4, seed=3).sample(6)
+    rows = []
+    hook = net.register_forward_hook(lambda m, args, out: rows.append(out.shape[0]))
+    together = policy_rollout(net, insts, lam=0.8, max_steps=40, fov=fov)
+    hook.remove()
+    ends = together["makespan"].tolist()
+    assert len(set(ends)) > 1 and min(ends) > 0  # the instances finish at different steps
+    # one network call per step, on the envs still running at that step only
+    assert rows == [sum(e < 0 or e >= t for e in ends) for t in range(1, len(rows) + 1)]
+    # and the same paths as each instance rolled out alone (the greedy policy is per env)
+    for i in range(6):
+        alone = policy_rollout(net, insts[i : i + 1], lam=0.8, max_steps=40, fov=fov)
+        T = alone["paths"].shape[2]
+        assert torch.equal(together["paths"][i : i + 1, :, :T], alone["paths"])
+        assert together["makespan"][i] == alone["makespan"][0]

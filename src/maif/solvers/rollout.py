@@ -31,7 +31,7 @@ from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
 from torchrl.envs.utils import step_mdp
 
 from maif.envs import MAiFEnv, PreferenceTransform
-from maif.envs.dynamics import ACTION_DELTAS
+from maif.envs.dynamics import ACTION_DELTAS, WAIT
 from maif.modules import make_mfq_policy
 from maif.modules.keys import ACTION_KEY, SCALAR_VALUE_KEY
 from maif.solvers.shield import check_shield, cs_pibt, update_priorities
@@ -143,7 +143,7 @@ def _rollout(
         for t in range(1, max_steps + 1):
             if bool(finished.any()):  # finished envs sit out (the env refuses to step them)
                 td.set("_step", ~finished[:, None].to(td.device))
-            td = policy(td)
+            td = _act(policy, td, finished)
             if shield_grid is not None:
                 _shield_step(td, shield_grid, priorities)
             td = env.step(td)
@@ -170,6 +170,25 @@ def _rollout(
         "runtime_s": torch.full((n,), wall / n, dtype=torch.float64),
         "collisions": collisions,
     }
+
+
+def _act(policy, td, finished: torch.Tensor):
+    """The policy's step on the envs still running only: a finished env sits out of the step,
+    so its observations are not run through the network (the instance that fails keeps the
+    batch rolling to ``max_steps``, and the policy is most of a step's cost); the policy's
+    entries of a finished env are zero, its action a wait (which the env checks, then undoes
+    with the rest of the env's step)."""
+    if not bool(finished.any()):
+        return policy(td)
+    running = (~finished).to(td.device)
+    sub = policy(td[running])
+    for key in policy.out_keys:
+        value = sub.get(key)
+        full = torch.zeros((td.shape[0], *value.shape[1:]), dtype=value.dtype, device=value.device)
+        full[running] = value
+        td.set(key, full)
+    td.get(ACTION_KEY)[~running, ..., WAIT] = 1  # the rollout's policies act one-hot
+    return td
 
 
 def _shield_step(td, grid: torch.Tensor, priorities: torch.Tensor) -> None:
