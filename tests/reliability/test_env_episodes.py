@@ -104,6 +104,31 @@ def test_partial_steps_leave_finished_envs_out(backend):
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
+def test_an_env_left_out_of_a_step_keeps_its_goals_at_its_switch_step(backend):
+    from tensordict import TensorDict
+
+    from maif.envs import InstanceGenerator
+
+    insts = InstanceGenerator(10, 3, 3, dynamic=True, switch_step=3, seed=0).sample(2)
+    env = MAiFEnv(instances=insts, batch_size=[2], max_steps=2, backend=backend)
+    wait = TensorDict(
+        {"agents": {"action": torch.nn.functional.one_hot(torch.full((2, 3), 4), 5)}}, [2]
+    )
+    td = env.reset()
+    for _ in range(2):  # both truncated at step 2, one step before their switch
+        td = env.step(td.update(wait))["next"]
+    td = env.reset(td.set("_reset", torch.tensor([[False], [True]])))
+    state = {
+        k: getattr(env, k)[0].clone() for k in ("goal", "_static", "_goal_offsets", "_distance")
+    }
+    env.step(td.update(wait).set("_step", torch.tensor([[False], [True]])))
+    assert env.step_count.tolist() == [2, 1]
+    for name, value in state.items():  # env 0 sat out: no switch
+        assert torch.equal(getattr(env, name)[0], value), name
+    assert torch.equal(env.goal[0], insts["goals"][0])
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_collector_and_rollout_run_across_episode_ends(backend):
     env = TransformedEnv(corridor_env(backend, B=2, max_steps=3), PreferenceTransform(seed=0))
     collector = Collector(

@@ -75,8 +75,10 @@ _NO_SWITCH = 0  # switch_step of an env without a switch: never reached, never p
 NUM_ACTIONS = 5
 _DEFAULT_FOV = 9
 _ACTION_NAMES = "0 up, 1 down, 2 left, 3 right, 4 wait"
-#: per-env state that a partial step (``"_step"`` mask) keeps for the envs it leaves out
-_EPISODE_STATE = ("position", "goal", "step_count", "_last_action", "_static", "_goal_offsets")
+#: per-env state that a partial step (``"_step"`` mask) keeps for the envs it leaves out ...
+_STEP_STATE = ("position", "step_count", "_last_action")
+#: ... and what a goal switch changes besides (only envs whose switch the step reaches)
+_SWITCH_STATE = ("goal", "_static", "_goal_offsets", "_distance")
 
 
 def _is_int(x) -> bool:
@@ -491,11 +493,17 @@ class MAiFEnv(EnvBase):
         # a partial step: step every env, then put back the state of the envs left out; their
         # entries describe their unchanged state (zero reward, their last flags)
         skip = ~stepped
-        kept = {name: getattr(self, name)[skip].clone() for name in _EPISODE_STATE}
+        kept = {name: getattr(self, name)[skip].clone() for name in _STEP_STATE}
+        switched, switching = {}, None  # the goal layers (large) change only at a switch
+        if self.dynamic:
+            switching = (skip & (self.step_count + 1 == self.switch_step)).nonzero().squeeze(-1)
+            switched = {name: getattr(self, name)[switching].clone() for name in _SWITCH_STATE}
         kept_flags = self._flags[:, skip].clone()
         out = self._step_all(a)
         for name, value in kept.items():
             getattr(self, name)[skip] = value
+        for name, value in switched.items():
+            getattr(self, name)[switching] = value
         self._flags[:, skip] = kept_flags
         M = self.num_agents
         done, terminated, truncated = self._flags
