@@ -219,16 +219,12 @@ class MFCEQSolver:
             ...     InstanceGenerator(12, 3, 3, seed=0).sample(2))
             [0.8, 0.8]
         """
-        n = instances.shape[0]
         lams = {lam for lam, _ in self.layout_preferences.values()}
-        if not lams or lams == {self.preference}:
-            return [self.preference] * n
+        if lams <= {self.preference}:  # no layout tables, or none that differs
+            return [self.preference] * instances.shape[0]
         from maif.trainers.calibration import start_layouts
 
-        return [
-            self.layout_preferences.get(layout, (self.preference, ""))[0]
-            for layout in start_layouts(instances)
-        ]
+        return [self.layout_preferences[layout][0] for layout in start_layouts(instances)]
 
     def solve_set(self, instances: TensorDictBase) -> list[Plan]:
         """One :class:`~maif.solvers.protocol.Plan` per instance (``"failed"`` where the
