@@ -107,6 +107,13 @@ def test_demo_replay_groups_by_agent_count_and_logs(tmp_path, caplog):
     assert "no demonstration rows with 5 agents" in caplog.text
     with pytest.raises(ValueError, match="no demonstration rows with 5 agents to sample"):
         demos.sample(1)
+    # a level of several team sizes switches every batch: each count's buffer is built once
+    four = demos.use_agents(4) and demos.buffer
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="maif.trainers.demos"):
+        assert demos.use_agents(3) == n3 and demos.use_agents(4) == n4
+        assert demos.use_agents(5) == 0 and demos.use_agents(4) == n4
+    assert demos.buffer is four and caplog.text.count("rows with") == 1  # only the new count 3
 
 
 def test_demo_replay_rejects_bad_sets(tmp_path):

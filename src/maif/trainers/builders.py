@@ -140,13 +140,18 @@ def make_generator(
         (48, True, [0.375, 0.125, 0.375, 0.125])
     """
     level = LevelConfig(map_size, num_agents, layout, dynamic, switch_step)
+    if len(level.team_sizes) != 1:
+        raise ValueError(
+            f"a generator samples one team size, got num_agents={list(level.team_sizes)}: build "
+            "one per team size (LevelConfig.team_sizes), as the trainer's collectors do"
+        )
     parts = level.components()
 
     def one(size: int, lay: str, dyn: bool, gen_seed: int) -> InstanceGenerator:
         return InstanceGenerator(
             map_size=size,
             formation_size=env.formation_size if lay == "paper" else None,
-            num_agents=num_agents,
+            num_agents=level.team_sizes[0],
             density=env.density,
             dynamic=dyn,
             switch_step=switch_step,

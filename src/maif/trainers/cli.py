@@ -243,7 +243,7 @@ def _level_help() -> str:
     width = max(len(row) for row, _ in rows)
     lines = [
         "curriculum.levels entries (LevelConfig; e.g. 'curriculum.levels=[{map_size:[32,48],"
-        "num_agents:16,layout:[paper,scattered],dynamic:0.25}]'):"
+        "num_agents:[10,20],layout:[paper,scattered],dynamic:0.25}]'):"
     ]
     lines += [f"  {row:<{width}}  {comment}" for row, comment in rows]
     return "\n".join(lines)

@@ -44,7 +44,7 @@ __all__ = [
 class LevelConfig:
     """One curriculum level: the distribution of instances the collectors sample.
 
-    A plain level (one ``map_size``, one ``layout``, ``dynamic=0``) is one
+    A plain level (one ``map_size``, one ``num_agents``, one ``layout``, ``dynamic=0``) is one
     :class:`maif.envs.InstanceGenerator`, exactly as before mixtures existed (the same seed
     gives the same instances). ``layout`` is the generator's: a curriculum may mix
     paper-protocol levels with scattered ones (``env.formation_size`` applies to the paper
@@ -57,9 +57,17 @@ class LevelConfig:
     static ones. A list of map sizes is a set of sizes, not a range. The env's map is the
     largest size (smaller maps are padded with obstacles), which :attr:`max_map_size` gives.
 
+    ``num_agents`` may be a list of team sizes too (:attr:`team_sizes`). The instances of one
+    env batch share their agent count, so the trainer runs one collector per team size, takes
+    their batches in turn and keeps one replay buffer per team size: each update samples the
+    buffer of the batch just collected, so every team size gets the same number of updates and
+    none is forgotten while another trains. Every team size samples the same mixture of map
+    sizes, layouts and dynamic formations.
+
     Raises:
-        ValueError: an empty or repeated ``map_size`` / ``layout`` list, a size < 1, an unknown
-            layout, ``dynamic`` outside ``[0, 1]`` or ``switch_step < 1``, naming the field.
+        ValueError: an empty or repeated ``map_size`` / ``num_agents`` / ``layout`` list, a size
+            or team size < 1, an unknown layout, ``dynamic`` outside ``[0, 1]`` or
+            ``switch_step < 1``, naming the field.
 
     Example:
         >>> lv = LevelConfig(map_size=[32, 48], num_agents=16, layout=["paper", "scattered"],
@@ -70,10 +78,13 @@ class LevelConfig:
         'map 32|48, 16 agents, layout paper|scattered, 25% dynamic (switch at t=30)'
         >>> LevelConfig(32, 10).describe(), LevelConfig(32, 10).plain
         ('map 32, 10 agents, layout paper', True)
+        >>> teams = LevelConfig(32, [10, 20, 30], layout=["paper", "scattered"])
+        >>> teams.team_sizes, teams.plain, teams.describe()
+        ((10, 20, 30), False, 'map 32, 10|20|30 agents, layout paper|scattered')
     """
 
     map_size: Any = 30  # L of the L x L maps, or a list of L: one of them per instance
-    num_agents: int = 5  # M agents per instance
+    num_agents: Any = 5  # M agents per instance, or a list of M: one collector and buffer each
     layout: Any = "paper"  # paper: corners, F(0) = 0 | scattered: MovingAI-style | a list of both
     dynamic: float = 0.0  # share of dynamic-formation instances (goals switch), in [0, 1]
     switch_step: int = 30  # step of the goal switch of the dynamic instances
@@ -81,22 +92,24 @@ class LevelConfig:
     def __post_init__(self) -> None:
         from maif.envs.generator import LAYOUTS  # here: the config module stays light
 
-        sizes, layouts = self.map_sizes, self.layouts
-        for name, values in (("map_size", sizes), ("layout", layouts)):
+        sizes, teams, layouts = self.map_sizes, self._values(self.num_agents), self.layouts
+        lists = (("map_size", sizes), ("num_agents", teams), ("layout", layouts))
+        for name, values in lists:
             if not values:
                 raise ValueError(f"{name} must be one value or a non-empty list, got []")
-        for size in sizes:
-            if isinstance(size, bool) or not isinstance(size, numbers.Integral) or size < 1:
-                raise ValueError(f"map_size must be ints >= 1 (or a list of them), got {size!r}")
+        for name, values in lists[:2]:
+            for size in values:
+                if isinstance(size, bool) or not isinstance(size, numbers.Integral) or size < 1:
+                    raise ValueError(f"{name} must be ints >= 1 (or a list of them), got {size!r}")
         for layout in layouts:
             if layout not in LAYOUTS:
                 raise ValueError(f"layout must be one of {', '.join(LAYOUTS)}, got {layout!r}")
-        for name, values in (("map_size", sizes), ("layout", layouts)):
+        for name, values in lists:
             twice = sorted({v for v in values if values.count(v) > 1})
             if twice:
                 raise ValueError(
-                    f"{name} lists {', '.join(map(str, twice))} more than once: each "
-                    f"(map_size, layout) pair is one equally likely component, got {list(values)}"
+                    f"{name} lists {', '.join(map(str, twice))} more than once: each value is "
+                    f"one equally likely component, got {list(values)}"
                 )
         share = self.dynamic
         if isinstance(share, bool) or not isinstance(share, numbers.Real) or not 0 <= share <= 1:
@@ -119,6 +132,11 @@ class LevelConfig:
         return self._values(self.map_size)
 
     @property
+    def team_sizes(self) -> tuple[int, ...]:
+        """The level's team sizes (one for a single ``num_agents``)."""
+        return tuple(int(m) for m in self._values(self.num_agents))
+
+    @property
     def layouts(self) -> tuple:
         """The level's layouts (one for a single ``layout``)."""
         return self._values(self.layout)
@@ -130,8 +148,10 @@ class LevelConfig:
 
     @property
     def plain(self) -> bool:
-        """One map size, one layout, no dynamic formations: one ``InstanceGenerator``."""
-        return len(self.map_sizes) == len(self.layouts) == 1 and self.dynamic == 0
+        """One map size, team size and layout, no dynamic formations: one
+        ``InstanceGenerator``."""
+        one = len(self.map_sizes) == len(self.team_sizes) == len(self.layouts) == 1
+        return one and self.dynamic == 0
 
     def components(self) -> list[tuple[int, str, bool, float]]:
         """``(map_size, layout, dynamic, weight)`` of every component with a weight > 0.
@@ -151,7 +171,8 @@ class LevelConfig:
     def describe(self) -> str:
         """One line for logs, e.g. ``map 32|48, 16 agents, layout paper, 25% dynamic``."""
         text = (
-            f"map {'|'.join(map(str, self.map_sizes))}, {self.num_agents} agents, "
+            f"map {'|'.join(map(str, self.map_sizes))}, "
+            f"{'|'.join(map(str, self.team_sizes))} agents, "
             f"layout {'|'.join(self.layouts)}"
         )
         if self.dynamic > 0:

@@ -37,8 +37,9 @@ class Curriculum:
     (:attr:`layout`; ``"paper"`` unless given), so a curriculum can mix the paper's corner
     squares with scattered starts and goals. A level may be a mixture
     (:class:`~maif.trainers.config.LevelConfig` with lists of map sizes or layouts, or a share
-    of dynamic formations): :attr:`current` then gives its largest map size (the env's map),
-    :attr:`spec` the whole level and :meth:`describe` a line naming it for logs.
+    of dynamic formations, or a list of team sizes): :attr:`current` then gives its largest
+    map size (the env's map) and team size, :attr:`spec` the whole level and :meth:`describe`
+    a line naming it for logs.
 
     Args:
         levels: ``(map_size, num_agents)`` pairs, ``(map_size, num_agents, layout)`` triples,
@@ -72,8 +73,8 @@ class Curriculum:
         self.specs = [self._spec(k, lv) for k, lv in enumerate(levels)]
         if not self.specs:
             raise ValueError("the curriculum needs at least one level")
-        #: ``(largest map size, num_agents)`` of each level
-        self.levels = [(spec.max_map_size, int(spec.num_agents)) for spec in self.specs]
+        #: ``(largest map size, largest team size)`` of each level
+        self.levels = [(spec.max_map_size, max(spec.team_sizes)) for spec in self.specs]
         #: the instance layout of each level (:data:`maif.envs.generator.LAYOUTS`, or a list
         #: of them for a mixed level)
         self.layouts = [spec.layout for spec in self.specs]
@@ -103,7 +104,7 @@ class Curriculum:
                 return LevelConfig(level[0], int(level[1]), *level[2:])
             return LevelConfig(
                 level.map_size,
-                int(level.num_agents),
+                level.num_agents,
                 getattr(level, "layout", "paper"),
                 getattr(level, "dynamic", 0.0),
                 getattr(level, "switch_step", 30),
@@ -113,8 +114,8 @@ class Curriculum:
 
     @property
     def current(self) -> tuple[int, int]:
-        """``(map_size, num_agents)`` of the current level (its largest map size when it has
-        several: the env's map)."""
+        """``(map_size, num_agents)`` of the current level (its largest map size and team size
+        when it has several; :attr:`spec` has all of them)."""
         return self.levels[self.level]
 
     @property

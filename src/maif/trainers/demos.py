@@ -211,6 +211,7 @@ class DemoReplay:
             self.generator.manual_seed(seed)
         self.num_agents: int | None = None
         self.buffer: TensorDictReplayBuffer | None = None
+        self._buffers: dict[int, TensorDictReplayBuffer | None] = {}  # built by use_agents
         #: the ratio schedule and pre-training budget (set by :meth:`from_config`)
         self.schedule = make_schedule("constant", 0.0, 0.0, 0)
         self.pretrain_updates = 0
@@ -277,10 +278,16 @@ class DemoReplay:
         return {M: sum(p.shape[0] for p in parts) for M, parts in self._by_agents.items()}
 
     def use_agents(self, num_agents: int) -> int:
-        """Sample only the rows with ``num_agents`` agents from now on; returns their count."""
+        """Sample only the rows with ``num_agents`` agents from now on; returns their count.
+
+        Each agent count's buffer is built once (a level with several team sizes switches
+        between them every batch)."""
         if num_agents == self.num_agents:
             return len(self)
         self.num_agents = num_agents
+        if num_agents in self._buffers:
+            self.buffer = self._buffers[num_agents]
+            return len(self)
         parts = self._by_agents.get(num_agents, [])
         n = sum(p.shape[0] for p in parts)
         skipped = sum(self.counts.values()) - n
@@ -291,7 +298,7 @@ class DemoReplay:
                 num_agents,
                 self.counts,
             )
-            self.buffer = None
+            self.buffer = self._buffers[num_agents] = None
             return 0
         log.info(
             "demonstrations: %d rows with %d agents (%d rows of other agent counts skipped)",
@@ -301,6 +308,7 @@ class DemoReplay:
         )
         self.buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(n), batch_size=1)
         self.buffer.extend(torch.cat(parts) if len(parts) > 1 else parts[0])
+        self._buffers[num_agents] = self.buffer
         return n
 
     def __len__(self) -> int:

@@ -21,6 +21,7 @@ tensordict or dict of what just happened.
 from __future__ import annotations
 
 import logging
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import asdict
@@ -58,6 +59,17 @@ log = logging.getLogger(__name__)
 HOOK_EVENTS = ("post_collect", "post_update", "post_iteration", "post_eval")
 
 
+def _in_turn(collectors: list):
+    """The collectors' batches in turn (one each, round after round) until one runs out."""
+    iterators = [iter(c) for c in collectors]
+    while True:
+        for it in iterators:
+            batch = next(it, None)
+            if batch is None:
+                return
+            yield batch
+
+
 class MFCEQTrainer:
     """Train MFC-EQ from a :class:`~maif.trainers.config.TrainConfig`.
 
@@ -67,12 +79,14 @@ class MFCEQTrainer:
     Keyword Args:
         value_network, policy, loss, optimizer, replay_buffer, target_updater, homotopy,
         curriculum, logger: pieces to use instead of building them from ``cfg``.
-        replay_buffer_factory: builds an empty buffer (used when the curriculum changes the
-            agent count; default: from ``cfg.buffer`` unless ``replay_buffer`` was given).
+        replay_buffer_factory: builds an empty buffer (used for each new team size: when the
+            curriculum changes the agent count, and for every team size of a level with
+            several; default: from ``cfg.buffer`` unless ``replay_buffer`` was given).
         collector_factory: ``(policy, map_size, num_agents, seed, total_frames) -> collector``
             for the current level (``map_size`` is the level's: an int, or a list of sizes for
             a mixed level; :attr:`Curriculum.spec <maif.trainers.curriculum.Curriculum.spec>`
-            has the rest of it).
+            has the rest of it). A level with several team sizes gets one collector per team
+            size (``num_agents`` one of them), whose batches the trainer takes in turn.
 
     Example:
         >>> import tempfile
@@ -116,11 +130,13 @@ class MFCEQTrainer:
         self.n_step = builders.make_n_step(self.loss, cfg.loss)
         self.optimizer = optimizer or builders.make_optimizer(self.loss, cfg.optim)
         self.replay_buffer_factory = replay_buffer_factory or (
-            None
-            if replay_buffer is not None
-            else lambda: builders.make_replay_buffer(cfg.buffer, self.out_dir / "buffer_storage")
+            None if replay_buffer is not None else self._default_buffer
         )
+        #: the buffer of the team size collected last (the one the updates sample)
         self.replay_buffer = replay_buffer or self.replay_buffer_factory()
+        #: one replay buffer per team size of the current level (:meth:`_use_buffer`); the
+        #: first buffer is taken by the first team size collected
+        self.replay_buffers: dict[int, object] = {}
         self.target_updater = target_updater or builders.make_target_updater(self.loss, cfg.loss)
         self.homotopy = homotopy or builders.make_homotopy(self.loss, cfg.loss)
         self.curriculum = curriculum or Curriculum(
@@ -140,7 +156,7 @@ class MFCEQTrainer:
         #: current iteration and writes its checkpoint.
         self.stop_requested: str | None = None
         self._collectors_built = 0
-        self._buffer_agents: int | None = None
+        self._batch_agents: int | None = None  # M of the batch collected last
         self.demos = self.demo_loss = None
         if cfg.demo.dataset:  # DQfD: a never-evicted demo buffer and the margin loss
             self.demos = DemoReplay.from_config(
@@ -223,7 +239,7 @@ class MFCEQTrainer:
         todo = self.demos.pretrain_updates - self.demos.pretrained
         if todo <= 0:
             return
-        M = self.curriculum.current[1]
+        M = self.curriculum.spec.team_sizes[0]
         if self.demos.use_agents(M) == 0:
             raise ValueError(
                 f"demo.pretrain_updates={self.demos.pretrain_updates} but demo.dataset has no "
@@ -286,15 +302,8 @@ class MFCEQTrainer:
         keys = self._transition_keys()
         data = batch.reshape(-1).select(*keys, strict=False).cpu()
         M = data["agents"].shape[-1]
-        if self._buffer_agents not in (None, M):
-            if self.replay_buffer_factory is None:
-                raise ValueError(
-                    f"the agent count changed {self._buffer_agents} -> {M}: pass "
-                    "replay_buffer_factory= so the trainer can build a buffer for the new level"
-                )
-            log.info("agent count %s -> %d: starting a new replay buffer", self._buffer_agents, M)
-            self.replay_buffer = self.replay_buffer_factory()
-        self._buffer_agents = M
+        self._use_buffer(M)
+        self._batch_agents = M
         if self.demos is not None:
             self.demos.use_agents(M)
         if self.writer is not None:
@@ -306,6 +315,43 @@ class MFCEQTrainer:
             self.replay_buffer.extend(folded.reshape(-1).select(*keys, strict=False).cpu())
         return data
 
+    def _default_buffer(self, num_agents: int | None = None):
+        """A buffer from ``cfg.buffer``; a memmap storage gets its own folder per team size."""
+        scratch = self.out_dir / "buffer_storage"
+        if num_agents is not None:
+            scratch = scratch / f"agents_{num_agents}"
+        return builders.make_replay_buffer(self.cfg.buffer, scratch)
+
+    def _new_buffer(self, num_agents: int):
+        if self.replay_buffer_factory is None:
+            raise ValueError(
+                f"no replay buffer for {num_agents} agents (buffers: "
+                f"{sorted(self.replay_buffers) or 'none'}): pass replay_buffer_factory= so the "
+                "trainer can build one for each team size"
+            )
+        if self.replay_buffer_factory == self._default_buffer:
+            return self._default_buffer(num_agents)
+        return self.replay_buffer_factory()
+
+    def _use_buffer(self, num_agents: int) -> None:
+        """Make the buffer of ``num_agents`` agents :attr:`replay_buffer` (built when new).
+
+        Buffers of team sizes the current level does not have are dropped (a curriculum
+        promotion that changes the agent count starts a new buffer, as before levels had
+        several team sizes); the first buffer goes to the first team size collected."""
+        buffers = self.replay_buffers
+        level = set(self.curriculum.spec.team_sizes)
+        for m in [m for m in buffers if m not in level]:
+            log.info("agent count %d is not in this level: dropping its replay buffer", m)
+            del buffers[m]
+        if num_agents not in buffers:
+            if not buffers and self._batch_agents is None:
+                buffers[num_agents] = self.replay_buffer  # the first (maybe pre-filled) one
+            else:
+                log.info("agent count %d: starting a new replay buffer", num_agents)
+                buffers[num_agents] = self._new_buffer(num_agents)
+        self.replay_buffer = buffers[num_agents]
+
     def _step_exploration(self, frames: int) -> float | None:
         last = exploration_module(self.policy)
         if last is not None:
@@ -315,7 +361,18 @@ class MFCEQTrainer:
                     return float(getattr(last, name))
         return None
 
-    def _iteration(self, batch: TensorDictBase, collector, timers: dict) -> bool:
+    def _make_collectors(self) -> list:
+        """The current level's collectors: one per team size (seeds as with one, then apart)."""
+        level = self.curriculum.spec  # its map_size may be a list (a mixed level)
+        seed = self.cfg.seed + 1_000_003 * (self._collectors_built + 1) + self.iteration
+        self._collectors_built += 1
+        remaining = self.cfg.collector.total_frames - self.frames
+        return [
+            self.collector_factory(self.policy, level.map_size, M, seed + 7_919 * k, remaining)
+            for k, M in enumerate(level.team_sizes)
+        ]
+
+    def _iteration(self, batch: TensorDictBase, collectors: list, timers: dict) -> bool:
         t0 = time.perf_counter()
         data = self._store(batch)
         self.frames += batch.numel()
@@ -325,17 +382,18 @@ class MFCEQTrainer:
         if len(self.replay_buffer) >= self.cfg.collector.init_random_frames:
             stats = self._update()
         explore = self._step_exploration(batch.numel())
-        self._sync_weights(collector)
+        for collector in collectors:
+            self._sync_weights(collector)
         timers["update"] = time.perf_counter() - t0
         self.iteration += 1
-        level_map, level_agents = self.curriculum.current
+        level_map = self.curriculum.current[0]
         stats.update(
             {
                 "train/success_rate": self.curriculum.success_rate,
                 "train/episodes": float(self.curriculum.episodes),
                 "train/level": float(self.curriculum.level),
                 "train/map_size": float(level_map),
-                "train/num_agents": float(level_agents),
+                "train/num_agents": float(self._batch_agents),
                 "train/updates": float(self.updates),
                 "timers/collect_s": timers["collect"],
                 "timers/update_s": timers["update"],
@@ -388,22 +446,16 @@ class MFCEQTrainer:
             if self.demos is not None:
                 self._pretrain()
             while not self._done():
-                level = self.curriculum.spec  # its map_size may be a list (a mixed level)
-                map_size, num_agents = level.map_size, self.curriculum.current[1]
-                seed = self.cfg.seed + 1_000_003 * (self._collectors_built + 1) + self.iteration
-                self._collectors_built += 1
-                remaining = self.cfg.collector.total_frames - self.frames
-                collector = self.collector_factory(
-                    self.policy, map_size, num_agents, seed, remaining
-                )
+                collectors = self._make_collectors()
                 try:
-                    for shaping in find_shaping(getattr(collector, "env", None)):
-                        shaping.check_gamma(self.loss.gamma)
-                    self._sync_weights(collector)
+                    for collector in collectors:
+                        for shaping in find_shaping(getattr(collector, "env", None)):
+                            shaping.check_gamma(self.loss.gamma)
+                        self._sync_weights(collector)
                     t = time.perf_counter()
-                    for batch in collector:
+                    for batch in _in_turn(collectors):
                         timers = {"collect": time.perf_counter() - t}
-                        promoted = self._iteration(batch, collector, timers)
+                        promoted = self._iteration(batch, collectors, timers)
                         bar.update(batch.numel())
                         bar.set_postfix(
                             success=f"{self.curriculum.success_rate:.2f}",
@@ -413,9 +465,10 @@ class MFCEQTrainer:
                             break
                         t = time.perf_counter()
                     else:
-                        break  # the collector ran out of frames
+                        break  # a collector ran out of frames
                 finally:
-                    collector.shutdown()
+                    for collector in collectors:
+                        collector.shutdown()
         except BaseException:
             finish_logger(self.logger, exit_code=1)  # a failed run is closed, not abandoned
             raise
@@ -431,19 +484,52 @@ class MFCEQTrainer:
         Boltzmann policy of ``solver=mfceq`` with ``eval.beta`` (seeded by the iteration).
 
         A mixed level is evaluated on its mixture (the generator its collectors sample), the
-        same instances at every evaluation of the level."""
+        same instances at every evaluation of the level. A level with several team sizes
+        splits ``eval.num_episodes`` between them (the first sizes get the remainder) and also
+        logs ``eval/success_rate_M{m}`` for each."""
+        cfg = self.cfg
+        level = self.curriculum.spec
+        sizes = level.team_sizes
+        rows, first = [], None
+        metrics = {}
+        for k, M in enumerate(sizes):
+            n = cfg.eval.num_episodes // len(sizes) + (k < cfg.eval.num_episodes % len(sizes))
+            if n == 0:
+                continue
+            insts, paths, part = self._eval_team(M, n, seed=7_919 * k)
+            first = first or (insts[0], paths[0])
+            rows += part
+            if len(sizes) > 1:
+                metrics[f"eval/success_rate_M{M}"] = sum(r["success"] for r in part) / n
+        ok = [r for r in rows if r["success"]]
+        metrics = {"eval/success_rate": sum(r["success"] for r in rows) / len(rows), **metrics}
+        for key in ("makespan", "F_avg", "MIX(0.5)"):
+            if ok:
+                metrics[f"eval/{key}"] = sum(r[key] for r in ok) / len(ok)
+        if self.logger is not None:
+            for k, v in metrics.items():
+                self.logger.log_scalar(k, v, step=self.frames)
+        n_eval = self.iteration // max(cfg.eval.every, 1)
+        if cfg.eval.gif_every and n_eval % cfg.eval.gif_every == 0:
+            self._write_gif(*first)
+        self._call("post_eval", metrics)
+        log.info("eval at %d frames: %s", self.frames, metrics)
+        return metrics
+
+    def _eval_team(self, num_agents: int, num: int, seed: int):
+        """``num`` evaluation rollouts with ``num_agents`` agents: instances, paths, metrics."""
         cfg = self.cfg
         level = self.curriculum.spec
         gen = builders.make_generator(
             cfg.env,
             level.map_size,
-            self.curriculum.current[1],
-            seed=cfg.seed + 99_991 + self.curriculum.level,
+            num_agents,
+            seed=cfg.seed + 99_991 + self.curriculum.level + seed,
             layout=level.layout,
             dynamic=level.dynamic,
             switch_step=level.switch_step,
         )
-        insts = gen.sample(cfg.eval.num_episodes)
+        insts = gen.sample(num)
         self.value_network.eval()
         out = greedy_rollout(
             self.value_network,
@@ -466,20 +552,7 @@ class MFCEQTrainer:
             )
             for i in range(insts.shape[0])
         ]
-        ok = [r for r in rows if r["success"]]
-        metrics = {"eval/success_rate": sum(r["success"] for r in rows) / len(rows)}
-        for key in ("makespan", "F_avg", "MIX(0.5)"):
-            if ok:
-                metrics[f"eval/{key}"] = sum(r[key] for r in ok) / len(ok)
-        if self.logger is not None:
-            for k, v in metrics.items():
-                self.logger.log_scalar(k, v, step=self.frames)
-        n_eval = self.iteration // max(cfg.eval.every, 1)
-        if cfg.eval.gif_every and n_eval % cfg.eval.gif_every == 0:
-            self._write_gif(insts[0], out["paths"][0])
-        self._call("post_eval", metrics)
-        log.info("eval at %d frames: %s", self.frames, metrics)
-        return metrics
+        return insts, out["paths"], rows
 
     def _write_gif(self, instance, paths) -> Path:
         from maif.envs.render import replay_frames, write_gif
@@ -527,7 +600,14 @@ class MFCEQTrainer:
         path = Path(path) if path is not None else self.checkpoint_path
         write_checkpoint(self.state_dict(), path)
         if self.cfg.buffer.checkpoint:
-            self.replay_buffer.dumps(path.with_name(path.name + ".buffer"))
+            folder = path.with_name(path.name + ".buffer")
+            if len(self.replay_buffers) > 1:  # one sub-folder per team size
+                shutil.rmtree(folder, ignore_errors=True)
+                for M, buffer in self.replay_buffers.items():
+                    (folder / f"agents_{M}").mkdir(parents=True)
+                    buffer.dumps(folder / f"agents_{M}")
+            else:
+                self.replay_buffer.dumps(folder)
         log.info("checkpoint: %s (iteration %d, %d frames)", path, self.iteration, self.frames)
         return path
 
@@ -618,7 +698,13 @@ class MFCEQTrainer:
         self.load_state_dict(state, source=f"checkpoint {str(path)!r}")
         buf = Path(path).with_name(Path(path).name + ".buffer")
         if self.cfg.buffer.checkpoint and buf.is_dir():
-            self.replay_buffer.loads(buf)
-            self._buffer_agents = self.curriculum.current[1]
-            self._check_buffer_steps(buf)
+            sizes = self.curriculum.spec.team_sizes
+            parts = {M: buf / f"agents_{M}" for M in sizes if (buf / f"agents_{M}").is_dir()}
+            if not parts:  # the buffer of a level with one team size
+                parts = {sizes[0]: buf}
+            for k, (M, folder) in enumerate(parts.items()):
+                self.replay_buffer = self.replay_buffer if k == 0 else self._new_buffer(M)
+                self.replay_buffer.loads(folder)
+                self.replay_buffers[M] = self.replay_buffer
+                self._check_buffer_steps(folder)
         log.info("resumed from %s at iteration %d (%d frames)", path, self.iteration, self.frames)
