@@ -47,6 +47,7 @@ from maif.modules import (
     PreferenceConditionedHead,
     make_mfq_policy,
     make_mfq_value_network,
+    set_precision,
 )
 from maif.objectives import EnvelopeMeanFieldLoss, HomotopySchedule
 
@@ -80,6 +81,7 @@ class Config:
     eval_points: int = 101
     eval_every: int = 0  # steps between callback evaluations (0: none)
     seed: int = 0
+    precision: str = "fp32"  # fp32 | bf16: maif.modules.set_precision of the value network
 
 
 def _agents(obs: np.ndarray) -> TensorDict:
@@ -190,6 +192,9 @@ def evaluate(value_net, cfg: Config) -> dict:
         "num_found_of_reachable": int(sum(found[i] for i in reachable)),
         "mean_utility_gap": float(gap.mean()),
         "max_utility_gap": float(gap.max()),
+        # the share of preferences whose greedy return is within 1.0 of the optimal utility (a
+        # neighbouring CCS point or better; a looping or wrong-treasure policy is ~20-60 off)
+        "share_within_1": float((gap < 1.0).mean()),
         "mean_optimal_utility": float(optimum.mean()),
     }
 
@@ -201,7 +206,7 @@ def train(cfg: Config, callback=None):
     """
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
-    value_net = make_value_network(cfg.hidden)
+    value_net = set_precision(make_value_network(cfg.hidden), cfg.precision)
     loss = EnvelopeMeanFieldLoss(value_net, num_preferences=cfg.num_preferences)
     loss.make_value_estimator(gamma=cfg.gamma)
     updater = (
@@ -313,7 +318,13 @@ def main() -> None:
     def checkpoint(step, net):
         r = evaluate(net, cfg)
         checkpoints.append(
-            {"step": step, "num_found": r["num_found"], "gap": round(r["mean_utility_gap"], 3)}
+            {
+                "step": step,
+                "num_found": r["num_found"],
+                "extremes": r["found"][0] and r["found"][-1],
+                "gap": round(r["mean_utility_gap"], 3),
+                "share_within_1": r["share_within_1"],
+            }
         )
 
     t0 = time.perf_counter()
