@@ -178,3 +178,29 @@ def test_buffers_of_each_team_size_are_checkpointed_and_resumed(tmp_path):
     trainer = MFCEQTrainer(cfg)
     trainer.load(run / "checkpoints" / "last.pt")
     assert sorted(len(b) for b in trainer.replay_buffers.values()) == [128, 192]
+
+
+def test_evaluation_of_both_layouts_reports_each(tmp_path, monkeypatch):
+    import maif.trainers.trainer as trainer_module
+
+    cfg = _config(tmp_path, f"curriculum.levels={TEAMS}")
+    cfg.eval.num_episodes = 16
+    trainer = MFCEQTrainer(cfg)
+
+    def paper_solved(net, insts, **kwargs):  # teams that start in formation reach their goals
+        offsets = insts["goals"] - insts["starts"]
+        paper = (offsets == offsets[:, :1]).all(-1).all(-1)
+        end = torch.where(paper[:, None, None], insts["goals"], insts["starts"])
+        return {"paths": torch.stack([insts["starts"], end], 2), "success": paper}
+
+    monkeypatch.setattr(trainer_module, "greedy_rollout", paper_solved)
+    metrics = trainer.evaluate()
+    assert metrics["eval/success_rate_paper"] == 1.0
+    assert metrics["eval/success_rate_scattered"] == 0.0
+    assert 0 < metrics["eval/success_rate"] < 1
+    # a level of one layout logs no per-layout rates
+    plain = MFCEQTrainer(
+        _config(tmp_path / "plain", "curriculum.levels=[{map_size:12,num_agents:3}]")
+    )
+    monkeypatch.setattr(trainer_module, "greedy_rollout", paper_solved)
+    assert not any("paper" in k for k in plain.evaluate())

@@ -39,6 +39,7 @@ from maif.metrics import path_metrics
 from maif.modules import exploration_module
 from maif.solvers.rollout import greedy_rollout
 from maif.trainers import builders
+from maif.trainers.calibration import start_layouts
 from maif.trainers.checkpoint import (
     check_state_dict,
     read_checkpoint,
@@ -486,11 +487,13 @@ class MFCEQTrainer:
         A mixed level is evaluated on its mixture (the generator its collectors sample), the
         same instances at every evaluation of the level. A level with several team sizes
         splits ``eval.num_episodes`` between them (the first sizes get the remainder) and also
-        logs ``eval/success_rate_M{m}`` for each."""
+        logs ``eval/success_rate_M{m}`` for each; a level with both layouts logs
+        ``eval/success_rate_paper`` and ``eval/success_rate_scattered`` (each instance's
+        layout read from the instance, :func:`~maif.trainers.calibration.start_layouts`)."""
         cfg = self.cfg
         level = self.curriculum.spec
         sizes = level.team_sizes
-        rows, first = [], None
+        rows, layouts, first = [], [], None
         metrics = {}
         for k, M in enumerate(sizes):
             n = cfg.eval.num_episodes // len(sizes) + (k < cfg.eval.num_episodes % len(sizes))
@@ -499,10 +502,16 @@ class MFCEQTrainer:
             insts, paths, part = self._eval_team(M, n, seed=7_919 * k)
             first = first or (insts[0], paths[0])
             rows += part
+            layouts += start_layouts(insts)
             if len(sizes) > 1:
                 metrics[f"eval/success_rate_M{M}"] = sum(r["success"] for r in part) / n
         ok = [r for r in rows if r["success"]]
         metrics = {"eval/success_rate": sum(r["success"] for r in rows) / len(rows), **metrics}
+        if len(level.layouts) > 1:
+            for layout in level.layouts:
+                wins = [r["success"] for r, lay in zip(rows, layouts, strict=True) if lay == layout]
+                if wins:
+                    metrics[f"eval/success_rate_{layout}"] = sum(wins) / len(wins)
         for key in ("makespan", "F_avg", "MIX(0.5)"):
             if ok:
                 metrics[f"eval/{key}"] = sum(r[key] for r in ok) / len(ok)
