@@ -204,3 +204,14 @@ def test_evaluation_of_both_layouts_reports_each(tmp_path, monkeypatch):
     )
     monkeypatch.setattr(trainer_module, "greedy_rollout", paper_solved)
     assert not any("paper" in k for k in plain.evaluate())
+
+
+def test_a_one_size_buffer_is_keyed_by_its_rows_on_a_level_of_several(tmp_path):
+    run = tmp_path / "run"
+    argv = ["experiment=smoke", f"out_dir={run}", "progress=false", "eval.every=0"]
+    argv += ["buffer.checkpoint=true", "curriculum.levels=[{map_size:12,num_agents:4}]"]
+    assert main(["train", *argv, "max_iterations=2"]) == 0
+    cfg = load_config([*argv[:-1], f"curriculum.levels={TEAMS}"])
+    trainer = MFCEQTrainer(cfg)
+    trainer.load(run / "checkpoints" / "last.pt")
+    assert {M: len(b) for M, b in trainer.replay_buffers.items()} == {4: 128}

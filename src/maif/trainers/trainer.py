@@ -709,11 +709,14 @@ class MFCEQTrainer:
         if self.cfg.buffer.checkpoint and buf.is_dir():
             sizes = self.curriculum.spec.team_sizes
             parts = {M: buf / f"agents_{M}" for M in sizes if (buf / f"agents_{M}").is_dir()}
-            if not parts:  # the buffer of a level with one team size
-                parts = {sizes[0]: buf}
+            if not parts:  # the buffer of a level with one team size: keyed by its rows
+                parts = {None: buf}
             for k, (M, folder) in enumerate(parts.items()):
                 self.replay_buffer = self.replay_buffer if k == 0 else self._new_buffer(M)
                 self.replay_buffer.loads(folder)
+                if M is None:
+                    rows = self.replay_buffer
+                    M = rows[:1]["agents"].batch_size[-1] if len(rows) else sizes[0]
                 self.replay_buffers[M] = self.replay_buffer
                 self._check_buffer_steps(folder)
         log.info("resumed from %s at iteration %d (%d frames)", path, self.iteration, self.frames)
