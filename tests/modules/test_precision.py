@@ -16,7 +16,9 @@ from maif.modules import (
     MLPStateEncoder,
     PreferenceConditionedHead,
     get_precision,
+    has_bf16_units,
     make_mfq_value_network,
+    resolve_precision,
     set_precision,
 )
 from maif.objectives import EnvelopeMeanFieldLoss
@@ -77,6 +79,29 @@ def test_bad_precision_raises():
         set_precision(torch.nn.Linear(2, 2), "bf16")
     with pytest.raises(ValueError, match="precision must be one of"):
         builders.make_value_network(ModelConfig(), precision="half")
+
+
+@pytest.mark.parametrize(
+    "amx, avx512_bf16, expected",
+    [
+        (True, False, "bf16"),
+        (False, True, "bf16"),
+        (False, False, "fp32"),
+    ],
+)
+def test_auto_precision_follows_the_cpu_bf16_units(monkeypatch, amx, avx512_bf16, expected):
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: amx)
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16)
+    assert has_bf16_units("cpu") is (amx or avx512_bf16)
+    assert resolve_precision("auto", "cpu") == expected
+    assert resolve_precision("fp32", "cpu") == "fp32"  # an explicit choice is kept
+    assert resolve_precision("bf16", "cpu") == "bf16"
+    net = builders.make_value_network(ModelConfig(), precision="auto")
+    assert get_precision(net) == expected
+    assert get_precision(set_precision(MFQNetwork(), "auto")) == expected
+    assert not has_bf16_units("meta")
+    with pytest.raises(ValueError, match=r"precision must be one of .*'auto'.*'half'"):
+        resolve_precision("half")
 
 
 def test_config_default_is_fp32_and_builder_applies_bf16():

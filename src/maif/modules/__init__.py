@@ -21,7 +21,9 @@ from maif.modules.qnet import (
     RelativePositionEncoder,
     check_preference,
     get_precision,
+    has_bf16_units,
     make_mfq_value_network,
+    resolve_precision,
     set_precision,
 )
 
@@ -40,8 +42,10 @@ __all__ = [
     "check_preference",
     "exploration_module",
     "get_precision",
+    "has_bf16_units",
     "make_mfq_policy",
     "make_mfq_value_network",
+    "resolve_precision",
     "scalarize",
     "set_precision",
 ]

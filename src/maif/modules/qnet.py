@@ -18,11 +18,13 @@ One network is shared by every agent. Each agent's vector Q-values
 that the envelope loss can encode each state once and evaluate the head under many
 preferences.
 
-Precision. :func:`set_precision` (``"fp32"`` or ``"bf16"``) makes the state encoder and the head
-run their convolutions and linear layers under :func:`torch.autocast` (CPU or CUDA) in
+Precision. :func:`set_precision` (``"fp32"``, ``"bf16"`` or ``"auto"``) makes the state encoder
+and the head run their convolutions and linear layers under :func:`torch.autocast` (CPU or CUDA) in
 bfloat16, while the parameters stay float32 (the master weights) and every stage returns
 float32, so the loss, the TD targets and the policies' argmax see float32. The integer-valued
 parts (the relative-position raster, ``best_offset``) always run in float32.
+``"auto"`` (:func:`resolve_precision`) is bf16 where the device has bf16 arithmetic units and
+fp32 elsewhere.
 """
 
 from __future__ import annotations
@@ -58,6 +60,8 @@ __all__ = [
     "PRECISIONS",
     "set_precision",
     "get_precision",
+    "has_bf16_units",
+    "resolve_precision",
 ]
 
 #: ``precision`` name -> autocast dtype (``None``: plain float32).
@@ -84,8 +88,55 @@ def _conv_input(x: torch.Tensor) -> torch.Tensor:
     return x
 
 
+def has_bf16_units(device: str | torch.device = "cpu") -> bool:
+    """Whether ``device`` has hardware bf16 arithmetic (what makes ``"bf16"`` pay).
+
+    CPU: AMX tiles or AVX512-BF16 (oneDNN's bf16 kernels; without them bf16 is emulated);
+    CUDA: ``torch.cuda.is_bf16_supported()``; any other device: ``False``.
+
+    Example:
+        >>> isinstance(has_bf16_units("cpu"), bool)
+        True
+    """
+    kind = torch.device(device).type
+    if kind == "cpu":
+        return bool(torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported())
+    if kind == "cuda":
+        return bool(torch.cuda.is_available() and torch.cuda.is_bf16_supported())
+    return False
+
+
+def resolve_precision(precision: str, device: str | torch.device = "cpu") -> str:
+    """A key of :data:`PRECISIONS` for ``precision``; ``"auto"`` picks it for ``device``.
+
+    ``"auto"`` is ``"bf16"`` where :func:`has_bf16_units` and ``"fp32"`` elsewhere. Measured
+    (benchmarks/README.md, "Learner speed"): on an Intel Xeon with AMX-BF16 the bf16 learner
+    step is 1.2x (batch 64 x 5) to 1.76x (192 x 16) faster than fp32; on an AMD EPYC with AVX2
+    only, emulated bf16 makes the deep-sea-treasure run 2.6-3.1x slower.
+
+    Raises:
+        ValueError: ``precision`` is neither ``"auto"`` nor a key of :data:`PRECISIONS`.
+
+    Example:
+        >>> resolve_precision("fp32"), resolve_precision("bf16")
+        ('fp32', 'bf16')
+        >>> resolve_precision("auto") == ("bf16" if has_bf16_units("cpu") else "fp32")
+        True
+    """
+    if precision == "auto":
+        return "bf16" if has_bf16_units(device) else "fp32"
+    if precision not in PRECISIONS:
+        raise ValueError(
+            f"precision must be one of {sorted(PRECISIONS) + ['auto']}, got {precision!r}"
+        )
+    return precision
+
+
 def set_precision(module: nn.Module, precision: str) -> nn.Module:
     """Run every stage of ``module`` that supports it in ``precision`` (``"fp32"`` | ``"bf16"``).
+
+    ``"auto"`` is resolved for the device of the module's parameters
+    (:func:`resolve_precision`).
 
     The stages are the modules with a ``compute_dtype`` attribute (:class:`MFQStateEncoder`,
     :class:`MLPStateEncoder`, :class:`PreferenceConditionedHead`); parameters are not touched
@@ -95,7 +146,7 @@ def set_precision(module: nn.Module, precision: str) -> nn.Module:
 
     Args:
         module: a network, or any module containing one.
-        precision: a key of :data:`PRECISIONS`.
+        precision: a key of :data:`PRECISIONS`, or ``"auto"``.
 
     Returns:
         ``module`` (changed in place).
@@ -109,8 +160,8 @@ def set_precision(module: nn.Module, precision: str) -> nn.Module:
         >>> q.dtype, get_precision(net)
         (torch.float32, 'bf16')
     """
-    if precision not in PRECISIONS:
-        raise ValueError(f"precision must be one of {sorted(PRECISIONS)}, got {precision!r}")
+    param = next(module.parameters(), None)
+    precision = resolve_precision(precision, "cpu" if param is None else param.device)
     stages = [m for m in module.modules() if hasattr(m, "compute_dtype")]
     if not stages:
         raise ValueError(

@@ -48,6 +48,7 @@ from maif.modules import (
     RelativePositionEncoder,
     make_mfq_policy,
     make_mfq_value_network,
+    resolve_precision,
     set_precision,
 )
 from maif.objectives import EnvelopeMeanFieldLoss, HomotopySchedule, NStepReturns
@@ -282,10 +283,13 @@ def make_shaping(env: EnvConfig, gamma: float | None):
     )
 
 
-def make_value_network(model: ModelConfig, fov: int = 9, precision: str = "fp32"):
+def make_value_network(
+    model: ModelConfig, fov: int = 9, precision: str = "fp32", device: str = "cpu"
+):
     """``MFQNetwork`` wrapped by :func:`maif.modules.make_mfq_value_network`.
 
-    ``precision`` (``"fp32"`` | ``"bf16"``) is the autocast dtype of its encoder and head
+    ``precision`` (``"fp32"`` | ``"bf16"`` | ``"auto"``, resolved for ``device`` by
+    :func:`maif.modules.resolve_precision`) is the autocast dtype of its encoder and head
     (:func:`maif.modules.set_precision`); the parameters are float32 either way.
     """
     obs = ObservationEncoder(
@@ -296,6 +300,7 @@ def make_value_network(model: ModelConfig, fov: int = 9, precision: str = "fp32"
     )
     encoder = MFQStateEncoder(obs, rel, out_features=model.state_features)
     head = PreferenceConditionedHead(model.state_features, hidden=model.hidden)
+    precision = resolve_precision(precision, device)
     return set_precision(make_mfq_value_network(MFQNetwork(encoder, head)), precision)
 
 

@@ -345,10 +345,12 @@ class TrainConfig:
     seed: int = 0  # seeds torch, the instance generators and the preferences
     device: str = "cpu"  # learner device
     # autocast dtype of the network's encoder and head, for the learner and the collectors'
-    # policy: fp32 | bf16 (weights, loss and TD targets stay float32). fp32 by measurement: bf16
-    # makes the learner 1.3-2.1x faster here and keeps 99.8 % of the shipped model's greedy
-    # actions, but it broke the deep-sea-treasure envelope check (mean utility gap 3.06 vs
-    # 0.016 in fp32, limit 1.0; benchmarks/README.md, "Learner speed"). Opt in with bf16.
+    # policy: fp32 | bf16 | auto (bf16 where the device has bf16 units, else fp32; weights,
+    # loss and TD targets stay float32). Measured (benchmarks/README.md, "Learner speed"): bf16
+    # makes the learner 1.2-1.76x faster on a Xeon with AMX-BF16, keeps 99.8 % of the shipped
+    # model's greedy actions and passes the deep-sea-treasure envelope test; on a CPU without
+    # bf16 units it is 2.6-3.1x slower. fp32 stays the default so that a run is the same
+    # computation on every machine; opt in with bf16 or auto.
     precision: str = "fp32"
     checkpoint_every: int = 10  # iterations between checkpoints (0 = only at the end)
     max_iterations: int | None = None  # stop after N iterations (None = total_frames)

@@ -36,7 +36,7 @@ from tqdm.auto import tqdm
 from maif.data.trajectories import TransitionWriter, prefill_buffer
 from maif.envs import find_shaping, preference_low
 from maif.metrics import path_metrics
-from maif.modules import exploration_module
+from maif.modules import exploration_module, get_precision
 from maif.solvers.rollout import greedy_rollout
 from maif.trainers import builders
 from maif.trainers.calibration import start_layouts
@@ -122,9 +122,12 @@ class MFCEQTrainer:
         torch.manual_seed(cfg.seed)
         self.out_dir = Path(cfg.out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        self.value_network = value_network or builders.make_value_network(
-            cfg.model, cfg.env.fov, precision=cfg.precision
-        )
+        if value_network is None:
+            value_network = builders.make_value_network(
+                cfg.model, cfg.env.fov, precision=cfg.precision, device=cfg.device
+            )
+            log.info("precision=%s: %s", cfg.precision, get_precision(value_network))
+        self.value_network = value_network
         self.policy = policy or builders.make_policy(self.value_network, cfg.exploration)
         self.loss = loss or builders.make_loss(self.value_network, cfg.loss)
         #: the n-step fold of collected batches (``loss.n_step > 1``), else ``None``
