@@ -172,12 +172,14 @@ def test_buffers_of_each_team_size_are_checkpointed_and_resumed(tmp_path):
     trainer.load(run / "checkpoints" / "last.pt")
     assert {M: len(b) for M, b in trainer.replay_buffers.items()} == {3: 128, 4: 64}
     assert trainer.replay_buffers[4][:]["agents", "observation"].shape[1] == 4
-    # the resumed run starts its turns again at the first team size, with both buffers
-    assert main(["train", f"resume={run}", "max_iterations=5", "progress=false"]) == 0
-    assert read_checkpoint(run)["counters"]["frames"] == 5 * 64
+    # 3 batches (3, 4, 3): the resumed run goes on with the next team size, with both buffers
+    assert state["counters"]["last_team_size"] == 3
+    assert main(["train", f"resume={run}", "max_iterations=4", "progress=false"]) == 0
+    state = read_checkpoint(run)
+    assert state["counters"]["frames"] == 4 * 64 and state["counters"]["last_team_size"] == 4
     trainer = MFCEQTrainer(cfg)
     trainer.load(run / "checkpoints" / "last.pt")
-    assert sorted(len(b) for b in trainer.replay_buffers.values()) == [128, 192]
+    assert {M: len(b) for M, b in trainer.replay_buffers.items()} == {3: 128, 4: 128}
 
 
 def test_evaluation_of_both_layouts_reports_each(tmp_path, monkeypatch):

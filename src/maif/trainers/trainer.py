@@ -60,9 +60,11 @@ log = logging.getLogger(__name__)
 HOOK_EVENTS = ("post_collect", "post_update", "post_iteration", "post_eval")
 
 
-def _in_turn(collectors: list):
-    """The collectors' batches in turn (one each, round after round) until one runs out."""
+def _in_turn(collectors: list, start: int = 0):
+    """The collectors' batches in turn (one each, round after round, the first from
+    ``collectors[start]``) until one runs out."""
     iterators = [iter(c) for c in collectors]
+    iterators = iterators[start:] + iterators[:start]
     while True:
         for it in iterators:
             batch = next(it, None)
@@ -161,6 +163,7 @@ class MFCEQTrainer:
         self.stop_requested: str | None = None
         self._collectors_built = 0
         self._batch_agents: int | None = None  # M of the batch collected last
+        self._resumed_agents: int | None = None  # ... before the checkpoint this run resumed
         self.demos = self.demo_loss = None
         if cfg.demo.dataset:  # DQfD: a never-evicted demo buffer and the margin loss
             self.demos = DemoReplay.from_config(
@@ -376,6 +379,14 @@ class MFCEQTrainer:
             for k, M in enumerate(level.team_sizes)
         ]
 
+    def _first_turn(self) -> int:
+        """Where the turns of the level's collectors start: after the team size collected last
+        (in this run, or before the checkpoint it resumed), so a resumed run goes on with the
+        next team size; at the first one on a new run or a level without that size."""
+        sizes = list(self.curriculum.spec.team_sizes)
+        last = self._batch_agents if self._batch_agents is not None else self._resumed_agents
+        return (sizes.index(last) + 1) % len(sizes) if last in sizes else 0
+
     def _iteration(self, batch: TensorDictBase, collectors: list, timers: dict) -> bool:
         t0 = time.perf_counter()
         data = self._store(batch)
@@ -457,7 +468,7 @@ class MFCEQTrainer:
                             shaping.check_gamma(self.loss.gamma)
                         self._sync_weights(collector)
                     t = time.perf_counter()
-                    for batch in _in_turn(collectors):
+                    for batch in _in_turn(collectors, self._first_turn()):
                         timers = {"collect": time.perf_counter() - t}
                         promoted = self._iteration(batch, collectors, timers)
                         bar.update(batch.numel())
@@ -601,6 +612,7 @@ class MFCEQTrainer:
                 "frames": self.frames,
                 "updates": self.updates,
                 "collectors_built": self._collectors_built,
+                "last_team_size": self._batch_agents,
             },
             "rng": rng_state(),
             # the demo rows are not saved (reloaded from demo.dataset): only their fingerprints
@@ -664,6 +676,7 @@ class MFCEQTrainer:
         c = state["counters"]
         self.iteration, self.frames, self.updates = c["iteration"], c["frames"], c["updates"]
         self._collectors_built = c.get("collectors_built", 0)
+        self._resumed_agents = c.get("last_team_size")
         set_rng_state(state["rng"])
         demo = state.get("demo")
         if demo is not None and self.demos is not None:
