@@ -3,8 +3,9 @@
 The online and target networks (``policy_network`` and the loss's parameters) become the
 element-wise mean of the given checkpoints'; every other entry (config, counters, optimizer,
 schedules, calibration) is the last checkpoint's, and ``averaged_from`` lists the sources. The
-checkpoints must hold the same networks (same config.model: same keys and shapes), else a
-``ValueError`` names the first mismatching entry. Snapshots of one RL fine-tune move by more
+checkpoints must hold the same networks (same config.model: same keys and shapes), else
+:func:`maif.trainers.checkpoint.check_state_dict`'s ``ValueError`` names the checkpoint and the
+mismatching entries. Snapshots of one RL fine-tune move by more
 between five minutes than legs differ (benchmarks/README.md, issue 15); the mean of nearby
 snapshots is the weight-space average of Izmailov et al. (2018)::
 
@@ -19,7 +20,7 @@ from pathlib import Path
 
 import torch
 
-from maif.trainers.checkpoint import read_checkpoint, write_checkpoint
+from maif.trainers.checkpoint import check_state_dict, read_checkpoint, write_checkpoint
 
 log = logging.getLogger("average_checkpoints")
 
@@ -40,21 +41,9 @@ def average_states(states: list[dict], names: list[str]) -> dict:
     out = dict(states[-1])
     for entry in AVERAGED:
         first = states[0][entry]
-        for state, name in zip(states, names, strict=True):
-            theirs = state[entry]
-            bad = next(
-                (
-                    k
-                    for k in sorted(set(first) | set(theirs))
-                    if k not in first or k not in theirs or first[k].shape != theirs[k].shape
-                ),
-                None,
-            )
-            if bad is not None:
-                raise ValueError(
-                    f"{name}: {entry}.{bad} differs from {names[0]}'s (missing or another "
-                    "shape): not the same network"
-                )
+        for state, name in zip(states[1:], names[1:], strict=True):
+            accepted = f"Accepted: checkpoints of {names[0]}'s network (the same config.model)."
+            check_state_dict(first, state[entry], f"{name}: {entry}", accepted)
         out[entry] = {
             key: torch.stack([s[entry][key] for s in states]).mean(0)
             if value.is_floating_point()

@@ -45,7 +45,7 @@ def test_other_networks_are_refused_naming_the_entry(tmp_path):
     state = read_checkpoint(PACKAGED_CHECKPOINT)
     key = next(iter(state["policy_network"]))
     other = {**state, "policy_network": {**state["policy_network"], key: torch.zeros(3)}}
-    with pytest.raises(ValueError, match=rf"b: policy_network\.{key} differs from a's"):
+    with pytest.raises(ValueError, match=rf"b: policy_network does not match the model: .*{key}"):
         avg.average_states([state, other], ["a", "b"])
     with pytest.raises(ValueError, match="no checkpoint to average"):
         avg.average_states([], [])
