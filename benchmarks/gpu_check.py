@@ -2,7 +2,8 @@
 
     python3 benchmarks/gpu_check.py --out DIR [--cpu] [--train-seconds 300]
 
-1. versions and the device it runs on;
+1. versions and the device it runs on, and whether torchrl's compiled ops load on this torch
+   (its C++ extension is built for one torch release; without it prioritized replay fails);
 2. ``MAiFEnv(backend="torch")`` on the device vs the numba CPU backend: identical episodes
    (every key of every step) on 32 instances under the same random actions;
 3. env throughput on the device at B = 256 / 1,024 / 4,096 (48x48, 16 agents);
@@ -60,6 +61,32 @@ def versions() -> list[str]:
     else:
         rows.append("CUDA: not available")
     return rows
+
+
+def compiled_ops() -> tuple[bool, str]:
+    """torchrl's C++ extension (the segment trees of prioritized replay) on this torch."""
+    import torchrl
+
+    try:
+        import torchrl._torchrl  # noqa: F401
+    except ImportError as err:
+        return False, (
+            f"torchrl {torchrl.__version__}'s compiled ops do not load on torch "
+            f"{torch.__version__} ({str(err)[:160]}...): buffer.prioritized=true fails here. "
+            "Carry a torchrl built for this torch (benchmarks/prepare_gpu_wheels.sh VERSION "
+            "TENSORDICT_VERSION; for torch 2.11: 0.13.3 0.13.0)"
+        )
+    from tensordict import TensorDict
+    from torchrl.data import LazyTensorStorage, TensorDictPrioritizedReplayBuffer
+
+    rb = TensorDictPrioritizedReplayBuffer(
+        alpha=0.6, beta=0.4, storage=LazyTensorStorage(64), batch_size=8
+    )
+    rb.extend(TensorDict(x=torch.arange(64.0), batch_size=[64]))
+    sample = rb.sample()
+    sample["td_error"] = torch.rand(8)
+    rb.update_tensordict_priority(sample)
+    return True, f"torchrl {torchrl.__version__}: loaded; a prioritized buffer samples and updates"
 
 
 def _sync(device: torch.device) -> None:
@@ -236,6 +263,7 @@ def main() -> int:
         lines.extend([body, ""])
         print("\n".join(lines[-4:]), flush=True)
 
+    section("torchrl's compiled ops", compiled_ops)
     section("torch backend on the device vs numba on CPU", lambda: env_equivalence(device, s))
 
     def thr():

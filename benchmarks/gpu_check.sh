@@ -22,7 +22,7 @@ PY=${PYTHON:-python3}
 if ! "$PY" -c "import torchrl, tensordict, hydra, omegaconf" 2>/dev/null; then
   if compgen -G "$ROOT/.whl/*.whl" >/dev/null; then
     echo "installing the carried wheels from .whl/ (--no-deps) into .whl/site" >&2
-    "$PY" -m pip install --no-deps --no-index --quiet --target "$ROOT/.whl/site" "$ROOT"/.whl/*.whl
+    "$PY" -m pip install --no-deps --no-index --quiet --upgrade --target "$ROOT/.whl/site" "$ROOT"/.whl/*.whl
     export PYTHONPATH="$PYTHONPATH:$ROOT/.whl/site"
   else
     echo "torchrl/tensordict/hydra/omegaconf are missing and .whl/ holds no wheels:" >&2

@@ -36,6 +36,7 @@ def test_gpu_check_cpu_writes_a_passing_report(tmp_path):
     assert proc.returncode == 0, text + proc.stderr[-3000:]
     assert "FAILED" not in text
     for title in (
+        "torchrl's compiled ops: ok",
         "torch backend on the device vs numba on CPU: ok",
         "env throughput (backend torch): ok",
         "learner updates/s: ok",
@@ -60,3 +61,17 @@ def test_gpu_check_without_cuda_asks_for_cpu(tmp_path):
     )
     assert proc.returncode == 2
     assert "--cpu" in proc.stderr
+
+
+def test_compiled_ops_check_names_the_mismatch(monkeypatch):
+    """A torchrl whose C++ extension does not load on this torch is a failed check that says
+    what breaks and what to carry instead."""
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    import gpu_check
+
+    ok, body = gpu_check.compiled_ops()
+    assert ok, body
+    monkeypatch.setitem(sys.modules, "torchrl._torchrl", None)  # import raises ImportError
+    ok, body = gpu_check.compiled_ops()
+    assert not ok
+    assert "compiled ops do not load" in body and "buffer.prioritized=true fails" in body

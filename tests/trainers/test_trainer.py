@@ -15,7 +15,7 @@ from maif.data import load_instances, save_instances
 from maif.data.trajectories import load_transitions
 from maif.envs import InstanceGenerator
 from maif.solvers.learned import load_policy_network
-from maif.trainers import MFCEQTrainer, greedy_rollout, load_config
+from maif.trainers import MFCEQTrainer, builders, greedy_rollout, load_config
 from maif.trainers.checkpoint import read_checkpoint
 from maif.trainers.curriculum import Curriculum
 from tests.trainers.wandb_records import summarize_run
@@ -466,6 +466,33 @@ def test_shaping_and_guided_exploration_in_the_trainer(tmp_path):
     assert scalars(tmp_path, "train/exploration")[-1] < cfg.exploration.eps_init  # annealed
     preset = load_config(["experiment=default"])
     assert preset.env.shaping > 0 and preset.exploration.guide > 0
+
+
+def test_learner_on_its_device_collectors_on_the_cpu(tmp_path):
+    """The network, loss and updates live on ``device``; the envs, the collectors' policy and the
+    collected batches on the CPU (torchrl's ``policy_device`` copies a CUDA learner there). A
+    network that is not on ``device`` is refused, naming the parameter."""
+    cfg = smoke(tmp_path, "eval.every=0")
+    trainer = MFCEQTrainer(cfg)
+    assert {p.device for p in trainer.loss.parameters()} == {torch.device("cpu")}
+    map_size, num_agents = trainer.curriculum.current
+    collector = builders.make_collector(
+        cfg.env, cfg.collector, trainer.policy, map_size, num_agents, seed=0, total_frames=64
+    )
+    try:
+        cpu = torch.device("cpu")
+        assert (collector.env_device, collector.policy_device, collector.storing_device) == (
+            cpu,
+            cpu,
+            cpu,
+        )
+        assert collector.policy is trainer.policy  # same device: shared, not copied
+    finally:
+        collector.shutdown()
+    meta = builders.make_value_network(cfg.model, cfg.env.fov, device="meta")
+    assert {p.device.type for p in meta.parameters()} == {"meta"}
+    with pytest.raises(ValueError, match=r"device='cpu', but .* parameter '.+' is on meta"):
+        MFCEQTrainer(cfg, value_network=meta)
 
 
 def test_bad_config_overrides(tmp_path):

@@ -27,10 +27,7 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDict
-from tensordict._utils_key_json import (
-    _encode_key_for_filesystem,
-    _is_safe_legacy_key,
-)
+from tensordict._utils_key_json import _encode_key_for_filesystem
 
 __all__ = ["read_memmap"]
 
@@ -66,6 +63,15 @@ def _meta(prefix: Path) -> dict:
     if not isinstance(meta, dict):
         raise ValueError(f"{str(path)!r} is not a TensorDict meta.json (not a JSON object)")
     return meta
+
+
+def _is_safe_legacy_key(key: str, *, is_collection: bool = False) -> bool:
+    """Whether a raw (legacy, unencoded) key names a file beneath its prefix: no separators,
+    no drive prefix, and for a sub-directory not ``""``, ``.`` or ``..`` (tensordict 0.14's
+    rule; tensordict 0.13, the newest that runs on the GPU machines' torch 2.11, lacks it)."""
+    if "/" in key or "\\" in key or (len(key) >= 2 and key[0].isalpha() and key[1] == ":"):
+        return False
+    return not is_collection or key not in ("", ".", "..")
 
 
 def _file(prefix: Path, key: str, suffix: str = ".memmap") -> Path:

@@ -290,7 +290,7 @@ def make_value_network(
 
     ``precision`` (``"fp32"`` | ``"bf16"`` | ``"auto"``, resolved for ``device`` by
     :func:`maif.modules.resolve_precision`) is the autocast dtype of its encoder and head
-    (:func:`maif.modules.set_precision`); the parameters are float32 either way.
+    (:func:`maif.modules.set_precision`); the parameters are float32 either way, on ``device``.
     """
     obs = ObservationEncoder(
         fov=fov, channels=tuple(model.obs_channels), out_features=model.obs_features
@@ -300,8 +300,8 @@ def make_value_network(
     )
     encoder = MFQStateEncoder(obs, rel, out_features=model.state_features)
     head = PreferenceConditionedHead(model.state_features, hidden=model.hidden)
-    precision = resolve_precision(precision, device)
-    return set_precision(make_mfq_value_network(MFQNetwork(encoder, head)), precision)
+    net = make_mfq_value_network(MFQNetwork(encoder, head)).to(device)
+    return set_precision(net, resolve_precision(precision, device))
 
 
 def make_policy(value_network, exploration: ExplorationConfig):
@@ -419,6 +419,11 @@ def make_collector(
     fields of :class:`~maif.trainers.config.LevelConfig`) to :func:`make_generator`.
     ``start_frames`` (the trainer's frames so far) places every worker's preference curriculum
     (:func:`make_preference`).
+
+    The envs, the policy's forward and the collected batches stay on the CPU (the numba env
+    backend; 64 envs' observations per call). A policy whose parameters live elsewhere (a learner
+    on ``TrainConfig.device="cuda"``) is copied to the CPU by torchrl's ``policy_device``, and
+    ``update_policy_weights_`` copies the learner's weights into that copy.
     """
     n = collector.num_collectors
     # a bad env.preference* or level fails here, not inside a worker process
@@ -442,7 +447,13 @@ def make_collector(
     ]
     # frames_per_batch counts env-steps of the batched env: round to whole batched steps
     fpb = max(env.num_envs, collector.frames_per_batch // env.num_envs * env.num_envs)
-    common = dict(frames_per_batch=fpb, total_frames=total_frames)
+    common = dict(
+        frames_per_batch=fpb,
+        total_frames=total_frames,
+        env_device="cpu",
+        policy_device="cpu",
+        storing_device="cpu",
+    )
     # the policy needs no env transform beyond the ones make_env adds
     local = dict(auto_register_policy_transforms=False)
     if collector.backend == "ray":

@@ -343,7 +343,9 @@ class TrainConfig:
     # (counters, optimizer, schedules and curriculum start anew; ignored by resume=)
     init_from: str | None = None  # fine-tune: a checkpoint whose online + target nets start the run
     seed: int = 0  # seeds torch, the instance generators and the preferences
-    device: str = "cpu"  # learner device
+    # learner device: the network, the loss and its updates (the envs and the collectors'
+    # policy stay on the CPU; torchrl's policy_device copies a CUDA learner's weights there)
+    device: str = "cpu"
     # autocast dtype of the network's encoder and head, for the learner and the collectors'
     # policy: fp32 | bf16 | auto (bf16 where the device has bf16 units, else fp32; weights,
     # loss and TD targets stay float32). Measured (benchmarks/README.md, "Learner speed"): bf16

@@ -73,6 +73,18 @@ def _in_turn(collectors: list, start: int = 0):
             yield batch
 
 
+def _check_device(value_network, device: str) -> None:
+    """Every parameter of the learner's network on ``TrainConfig.device`` (the samples go there)."""
+    want = torch.device(device)
+    for name, p in value_network.named_parameters():
+        if p.device.type != want.type or (want.index is not None and p.device != want):
+            raise ValueError(
+                f"device={device!r}, but the value network's parameter {name!r} is on "
+                f"{p.device}: move the network there (value_network.to({device!r})) or set "
+                "device to where it lives"
+            )
+
+
 class MFCEQTrainer:
     """Train MFC-EQ from a :class:`~maif.trainers.config.TrainConfig`.
 
@@ -129,6 +141,7 @@ class MFCEQTrainer:
                 cfg.model, cfg.env.fov, precision=cfg.precision, device=cfg.device
             )
             log.info("precision=%s: %s", cfg.precision, get_precision(value_network))
+        _check_device(value_network, cfg.device)
         self.value_network = value_network
         self.policy = policy or builders.make_policy(self.value_network, cfg.exploration)
         self.loss = loss or builders.make_loss(self.value_network, cfg.loss)
@@ -282,8 +295,8 @@ class MFCEQTrainer:
         self.homotopy.step()
         if self.cfg.buffer.prioritized:
             collected = sample if "demo" not in sample else sample[~sample["demo"].reshape(-1)]
-            if collected.numel():
-                self.replay_buffer.update_tensordict_priority(collected)
+            if collected.numel():  # the buffer's sampler keeps its priorities on the CPU
+                self.replay_buffer.update_tensordict_priority(collected.to("cpu"))
         self.updates += 1
         stats.update(
             {
