@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import shutil
+import warnings
 
 import pytest
 import torch
@@ -204,7 +205,9 @@ def test_n_step_training_keeps_demo_rows_one_step(tmp_path):
     cfg = smoke(tmp_path, *overrides, "max_iterations=2", "eval.every=0")
     trainer = MFCEQTrainer(cfg)
     assert trainer._transition_keys() == [*one_step_keys, "steps_to_next_obs"]
-    trainer.train()
+    with warnings.catch_warnings():  # the mixed batches' collected share is no torchrl warning
+        warnings.filterwarnings("error", "Got conflicting batch_sizes")
+        trainer.train()
     assert trainer.updates > 0
     batch = trainer.demos.batch(trainer.replay_buffer, 16, online_updates=0)
     demo = batch["demo"].reshape(-1)

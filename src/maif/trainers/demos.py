@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -242,7 +243,12 @@ class DemoReplay:
     def batch(self, replay_buffer, batch_size: int, online_updates: int) -> TensorDict:
         """A mixed batch: ``demo_count(ratio)`` demo rows, the rest from ``replay_buffer``."""
         n = demo_count(self.ratio(online_updates), batch_size, self.generator) if len(self) else 0
-        collected = replay_buffer.sample(batch_size - n) if n < batch_size else None
+        collected = None
+        if n < batch_size:
+            with warnings.catch_warnings():  # the collected share differs from the buffer's
+                # batch_size by design; torchrl warns of "conflicting batch_sizes" otherwise
+                warnings.filterwarnings("ignore", "Got conflicting batch_sizes", UserWarning)
+                collected = replay_buffer.sample(batch_size - n)
         return mix_batches(collected, self.sample(n) if n else None, self.keys)
 
     def pretrain_batch(self, batch_size: int) -> TensorDict:
