@@ -11,7 +11,8 @@ from maif.data import save_instances
 from maif.envs import InstanceGenerator
 from maif.solvers.learned import PACKAGED_CHECKPOINT
 
-#: the shipped model solved 16 / 16 of these instances when it was committed (greedy: 14 / 16);
+#: the shipped model solved 16 / 16 of these instances when it was committed (the fourth, v4h:
+#: 16 / 16, also greedy);
 #: the margin absorbs float differences between machines, not a worse model
 SHIPPED_MIN_SUCCESS = 0.85
 
