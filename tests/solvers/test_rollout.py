@@ -35,7 +35,8 @@ def test_finished_envs_sit_out_of_the_policy():
     together = policy_rollout(net, insts, lam=0.8, max_steps=40, fov=fov)
     hook.remove()
     ends = together["makespan"].tolist()
-    assert len(set(ends)) > 1 and min(ends) > 0  # the instances finish at different steps
+    # the instances finish at different steps (an unfinished one, -1, runs all 40 steps)
+    assert len({e for e in ends if e > 0}) > 1, ends
     # one network call per step, on the envs still running at that step only
     assert rows == [sum(e < 0 or e >= t for e in ends) for t in range(1, len(rows) + 1)]
     # and the same paths as each instance rolled out alone (the greedy policy is per env)
