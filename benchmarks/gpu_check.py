@@ -175,7 +175,7 @@ def learner_rate(device, s, precision: str) -> float:
     cfg = load_config([f"experiment={s['experiment']}", f"device={device.type}"])
     data = tt.make_batch(cfg, s["batch"], s["agents"], 48 if s["agents"] > 10 else 12)
     data = data.to(device)
-    value = builders.make_value_network(cfg.model, cfg.env.fov, precision=precision).to(device)
+    value = builders.make_value_network(cfg.model, cfg.env.fov, precision, device=str(device))
     loss = builders.make_loss(value, cfg.loss).to(device)
     opt = builders.make_optimizer(loss, cfg.optim)
     target = builders.make_target_updater(loss, cfg.loss)

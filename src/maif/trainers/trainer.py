@@ -144,7 +144,8 @@ class MFCEQTrainer:
         _check_device(value_network, cfg.device)
         self.value_network = value_network
         self.policy = policy or builders.make_policy(self.value_network, cfg.exploration)
-        self.loss = loss or builders.make_loss(self.value_network, cfg.loss)
+        # with its buffers (zeta, the estimator's gamma) on the learner's device as well
+        self.loss = (loss or builders.make_loss(self.value_network, cfg.loss)).to(cfg.device)
         #: the n-step fold of collected batches (``loss.n_step > 1``), else ``None``
         self.n_step = builders.make_n_step(self.loss, cfg.loss)
         self.optimizer = optimizer or builders.make_optimizer(self.loss, cfg.optim)
