@@ -19,6 +19,12 @@ them alike and the ratios hold):
   ``torch.utils.flop_counter``) beside the machine's 2048^2 matmul peaks in fp32 and bf16;
 * collection frames/s of the ``default`` preset (its epsilon-greedy policy, untrained network)
   with 1 and 2 collectors, fp32 vs bf16, at the preset's 16 envs per collector and at 64.
+  An untrained network almost never reaches the goals, so its envs reset only at the step limit;
+  ``--checkpoint PATH`` (e.g. the packaged model) collects with a trained network instead, whose
+  episodes end as a training run's do (resets, which load a new instance, then count), and
+  ``--level L M`` sets the map size and team of the collection, ``--set KEY=VALUE ...`` any other
+  preset key (e.g. ``exploration.eps_init=0.2 exploration.eps_end=0.2``, a fine-tune's epsilon:
+  the preset's starts at 1, random moves that rarely finish).
 
 A frame is one step of one environment (M agent-steps). ``--clock cpu`` times the learner by
 the main thread's CPU time (``time.thread_time``) instead of the wall clock: on a machine whose
@@ -182,10 +188,18 @@ def learner_section(
     }
 
 
-def collect_rate(cfg, precision: str, num_collectors: int, num_envs: int, frames: int) -> float:
+def collect_rate(
+    cfg, precision: str, num_collectors: int, num_envs: int, frames: int, checkpoint=None
+) -> float:
     cfg.collector.num_collectors = num_collectors
     cfg.env.num_envs = num_envs
-    value = builders.make_value_network(cfg.model, cfg.env.fov, precision=precision)
+    if checkpoint:
+        from maif.modules import set_precision
+        from maif.solvers.learned import load_policy_network
+
+        value = set_precision(load_policy_network(checkpoint)[0], precision)
+    else:
+        value = builders.make_value_network(cfg.model, cfg.env.fov, precision=precision)
     policy = builders.make_policy(value, cfg.exploration)
     lv = cfg.curriculum.levels[0]
     col = builders.make_collector(
@@ -212,6 +226,9 @@ def main() -> None:
     p.add_argument("--collectors", type=int, nargs="+", default=[1, 2])
     p.add_argument("--num-envs", type=int, nargs="+", default=[16, 64])
     p.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], help="of the collection")
+    p.add_argument("--checkpoint", help="collect with this checkpoint's network (see above)")
+    p.add_argument("--level", type=int, nargs=2, metavar=("L", "M"), help="collection level")
+    p.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE", help="collection config")
     p.add_argument("--skip-collection", action="store_true")
     p.add_argument("--skip-learner", action="store_true")
     p.add_argument(
@@ -273,11 +290,16 @@ def learner_report(a) -> None:
 def collection_report(a) -> None:
     """Frames/s per (num_envs, collectors, precision); ``x first`` is the ratio to the first
     ``--num-envs`` with the same collectors and precision."""
-    cfg = load_config([f"experiment={a.experiment}"])
+    overrides = [f"experiment={a.experiment}", *a.set]
+    if a.level:
+        overrides.append(f"curriculum.levels=[{{map_size:{a.level[0]},num_agents:{a.level[1]}}}]")
+    cfg = load_config(overrides)
     lv = cfg.curriculum.levels[0]
+    net = f"the network of {a.checkpoint}" if a.checkpoint else "an untrained network"
+    net += (", " + " ".join(a.set)) if a.set else ""
     print(
         f"\ncollection, {lv.map_size}x{lv.map_size}, {lv.num_agents} agents, policy "
-        f"{cfg.exploration.kind}, preset num_envs {cfg.env.num_envs}:\n\n| num_envs | "
+        f"{cfg.exploration.kind} on {net}, preset num_envs {cfg.env.num_envs}:\n\n| num_envs | "
         f"collectors | precision | env frames/s | agent-steps/s | x {a.num_envs[0]} envs |\n"
         "|---|---|---|---|---|---|"
     )
@@ -285,8 +307,9 @@ def collection_report(a) -> None:
     keys = [(e, n, pr) for e in a.num_envs for n in a.collectors for pr in a.precisions]
     for _ in range(max(1, a.repeats // 2)):
         for key in keys:
-            cfg_k = load_config([f"experiment={a.experiment}"])
-            rates.setdefault(key, []).append(collect_rate(cfg_k, key[2], key[1], key[0], a.frames))
+            cfg_k = load_config(overrides)
+            rate = collect_rate(cfg_k, key[2], key[1], key[0], a.frames, a.checkpoint)
+            rates.setdefault(key, []).append(rate)
     for e, n, pr in keys:
         r = statistics.median(rates[(e, n, pr)])
         first = statistics.median(rates[(a.num_envs[0], n, pr)])

@@ -61,6 +61,9 @@ def test_collection_report_gives_each_size_its_ratio_to_the_first(capsys):
         precisions=["fp32"],
         frames=16,
         repeats=1,
+        set=[],
+        level=None,
+        checkpoint=None,
     )
     tt.collection_report(args)
     rows = [
@@ -73,3 +76,25 @@ def test_collection_report_gives_each_size_its_ratio_to_the_first(capsys):
     assert cells[0][:3] == ["2", "1", "fp32"] and cells[0][-1] == "1.00"
     assert cells[1][:3] == ["4", "1", "fp32"] and float(cells[1][-1]) > 0
     assert float(cells[1][3].replace(",", "")) > 0
+
+
+def test_collection_report_with_a_trained_network_at_a_level(capsys):
+    from maif.solvers.learned import PACKAGED_CHECKPOINT
+
+    args = argparse.Namespace(
+        experiment="smoke",
+        num_envs=[2],
+        collectors=[1],
+        precisions=["fp32"],
+        frames=8,
+        repeats=1,
+        set=["exploration.eps_init=0.2", "exploration.eps_end=0.2"],
+        level=[12, 3],
+        checkpoint=str(PACKAGED_CHECKPOINT),
+    )
+    tt.collection_report(args)
+    out = capsys.readouterr().out
+    assert "12x12, 3 agents" in out and f"the network of {PACKAGED_CHECKPOINT}" in out
+    assert "exploration.eps_init=0.2" in out
+    row = [r for r in out.splitlines() if r.startswith("| 2 |")]
+    assert len(row) == 1 and float(row[0].split("|")[4].replace(",", "")) > 0

@@ -9,6 +9,11 @@ first reached in layer ``d`` has exactly its neighbours from layer ``d - 1`` at 
 ``d - 1``, so direction plane ``k`` gains ``frontier_d & shift_k(frontier_{d-1})`` at each layer:
 the distances themselves are never materialised.
 
+On the CPU (with numba) the public functions below run the compiled queue BFS of
+:mod:`maif.envs._numba_bfs` instead, which gives the same results: an env there reloads only
+the few instances that just finished, a batch too small for the layer-wise tensor ops to pay
+their per-call overhead (22 ms vs under 1 ms for one 32x32 instance of 10 agents).
+
 Example:
     >>> import torch
     >>> from maif.envs.bitbfs import direction_planes
@@ -20,6 +25,8 @@ Example:
 from __future__ import annotations
 
 import torch
+
+from maif.envs._numba_bfs import HAVE_NUMBA, bits_and_distance_kernel, reachable_kernel
 
 __all__ = [
     "WORD_BITS",
@@ -163,8 +170,49 @@ def direction_planes(grid: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
     return torch.stack([unpack(p, W).bool() for p in planes], dim=2)
 
 
+def _compiled(grid: torch.Tensor) -> bool:
+    """Whether the compiled CPU BFS serves a search on ``grid``'s device."""
+    return HAVE_NUMBA and grid.device.type == "cpu"
+
+
+def _check_cells(grid: torch.Tensor, cells: torch.Tensor, what: str) -> None:
+    """The compiled kernels index without bounds checks: refuse cells off the map first."""
+    B, H, W = grid.shape
+    if cells.ndim != 3 or cells.shape[0] != B or cells.shape[-1] != 2:
+        raise ValueError(f"{what} must be [B={B}, M, 2] cells, got {list(cells.shape)}")
+    off = (cells[..., 0] < 0) | (cells[..., 0] >= H) | (cells[..., 1] < 0) | (cells[..., 1] >= W)
+    if bool(off.any()):
+        b, m = off.nonzero()[0].tolist()
+        raise IndexError(
+            f"{what}[{b}, {m}] = {tuple(cells[b, m].tolist())} is off the {H} x {W} map"
+        )
+
+
+def _compiled_bits_and_distance(
+    grid: torch.Tensor, goals: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    _check_cells(grid, goals, "goals")
+    B, H, W = grid.shape
+    M = goals.shape[1]
+    bits = torch.empty(B, M, H, W, dtype=torch.uint8)
+    dist = torch.empty(B, M, H, W, dtype=torch.int32)
+    bits_and_distance_kernel(
+        grid.to(torch.bool).contiguous().numpy(),
+        goals.to(torch.int64).contiguous().numpy(),
+        bits.numpy(),
+        dist.numpy(),
+    )
+    return bits, dist
+
+
 def direction_bits(grid: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
     """:func:`direction_planes` packed into one ``uint8 [B, M, H, W]`` (bit ``k`` = plane ``k``)."""
+    if _compiled(grid):
+        return _compiled_bits_and_distance(grid, goals)[0]
+    return _tensor_direction_bits(grid, goals)
+
+
+def _tensor_direction_bits(grid: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
     W = grid.shape[-1]
     _, planes = _bfs(grid, goals, directions=True)
     out = unpack(planes[0], W)
@@ -187,6 +235,14 @@ def direction_bits_and_distance(
         >>> direction_bits_and_distance(grid, torch.tensor([[[0, 2]]]))[1][0, 0].tolist()
         [[4, -1, 0], [3, 2, 1]]
     """
+    if _compiled(grid):
+        return _compiled_bits_and_distance(grid, goals)
+    return _tensor_bits_and_distance(grid, goals)
+
+
+def _tensor_bits_and_distance(
+    grid: torch.Tensor, goals: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     W = grid.shape[-1]
     digits: list[torch.Tensor] = []
     visited, planes = _bfs(grid, goals, directions=True, distances=digits)
@@ -202,6 +258,21 @@ def direction_bits_and_distance(
 
 def reachable(grid: torch.Tensor, sources: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
     """Whether ``targets[b, m]`` is reachable from ``sources[b, m]``: ``[B, M]`` bool."""
+    if _compiled(grid):
+        _check_cells(grid, sources, "sources")
+        _check_cells(grid, targets, "targets")
+        out = torch.empty(sources.shape[:2], dtype=torch.bool)
+        reachable_kernel(
+            grid.to(torch.bool).contiguous().numpy(),
+            sources.to(torch.int64).contiguous().numpy(),
+            targets.to(torch.int64).contiguous().numpy(),
+            out.numpy(),
+        )
+        return out
+    return _tensor_reachable(grid, sources, targets)
+
+
+def _tensor_reachable(grid: torch.Tensor, sources: torch.Tensor, targets: torch.Tensor):
     visited, _ = _bfs(grid, sources, directions=False)
     r, c = targets[..., 0], targets[..., 1]
     B, M = r.shape
