@@ -24,6 +24,26 @@ def _case(seed: int, B: int, M: int, H: int, W: int, density: float):
     return grid, cells[0], cells[1]  # cells may lie on obstacles: both paths must agree there
 
 
+@settings(max_examples=20, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    H=st.integers(1, 12),
+    W=st.integers(1, 140),
+    density=st.floats(0.0, 0.5),
+)
+def test_bit_bfs_distances_equal_the_plain_bfs(seed, H, W, density):
+    g = torch.Generator().manual_seed(seed)
+    grid = torch.rand(2, H, W, generator=g) < density
+    grid[:, 0, 0] = False
+    goals = torch.zeros(2, 3, 2, dtype=torch.int64)
+    for b in range(2):
+        free = (~grid[b]).nonzero()
+        goals[b] = free[torch.randint(len(free), (3,), generator=g)]
+    bits, dist = bitbfs.direction_bits_and_distance(grid, goals)
+    assert torch.equal(dist, distance_maps(grid, goals))
+    assert torch.equal(bits, bitbfs.direction_bits(grid, goals))
+
+
 @needs_numba
 @settings(max_examples=40, deadline=None)
 @given(

@@ -244,26 +244,3 @@ def test_trainer_builds_shaping_with_the_loss_gamma_and_rejects_another(tmp_path
     trainer = MFCEQTrainer(cfg, collector_factory=other_gamma)
     with pytest.raises(ValueError, match=r"gamma=0\.5 but the learner discounts with gamma=0\.9"):
         trainer.train()
-
-
-@settings(max_examples=20, deadline=None)
-@given(
-    seed=st.integers(0, 10_000),
-    H=st.integers(1, 12),
-    W=st.integers(1, 140),
-    density=st.floats(0.0, 0.5),
-)
-def test_bit_bfs_distances_equal_the_plain_bfs(seed, H, W, density):
-    from maif.envs.bfs import distance_maps
-    from maif.envs.bitbfs import direction_bits, direction_bits_and_distance
-
-    g = torch.Generator().manual_seed(seed)
-    grid = torch.rand(2, H, W, generator=g) < density
-    grid[:, 0, 0] = False
-    goals = torch.zeros(2, 3, 2, dtype=torch.int64)
-    for b in range(2):
-        free = (~grid[b]).nonzero()
-        goals[b] = free[torch.randint(len(free), (3,), generator=g)]
-    bits, dist = direction_bits_and_distance(grid, goals)
-    assert torch.equal(dist, distance_maps(grid, goals))
-    assert torch.equal(bits, direction_bits(grid, goals))
