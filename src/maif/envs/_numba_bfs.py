@@ -4,9 +4,14 @@ The bit-packed BFS advances every search of a batch one layer per handful of ten
 suits a GPU and large batches, but a CPU env loads only the few instances that just finished
 (a collector's partial reset): there each of the ~60 layers of a 32x32 map pays the tensor ops'
 per-call overhead, ~22 ms per search batch (measured in a training collector: 21 % of its
-time). Here each ``(env, agent)`` search is a plain queue BFS over the cells, the searches in
-parallel (``prange``). The results are exactly those of the bit-packed BFS (a property test
-checks the two against each other and against :func:`maif.envs.bfs.distance_maps`).
+time). Here each ``(env, agent)`` search is a plain queue BFS over the cells, one after the
+other. The kernels are serial on purpose: loading or validating instances runs them, and
+numba's parallel kernels start its threading layer (GNU OpenMP where present), after which a
+``fork()`` (``maif evaluate``'s worker processes, its per-instance time limit) aborts the child
+("fork() called from a process already using GNU OpenMP"). A partial reset searches a few
+instances, for which threads would not pay anyway. The results are exactly those of the
+bit-packed BFS (a property test checks the two against each other and against
+:func:`maif.envs.bfs.distance_maps`).
 
 Without numba (an optional dependency in principle) :data:`HAVE_NUMBA` is ``False`` and
 :mod:`maif.envs.bitbfs` keeps its tensor code.
@@ -17,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 try:
-    from numba import njit, prange
+    from numba import njit
 
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover - exercised where numba is missing
@@ -65,7 +70,7 @@ def bits_and_distance_kernel(grid, goals, bits, dist):  # pragma: no cover - com
         dist: out ``[B, M, H, W]`` int32, ``-1`` on obstacles and unreachable cells.
     """
     B, M, H, W = dist.shape
-    for job in prange(B * M):
+    for job in range(B * M):
         b, m = job // M, job % M
         queue = np.empty(H * W, dtype=np.int64)
         d = dist[b, m]
@@ -87,7 +92,7 @@ def reachable_kernel(grid, sources, targets, out):  # pragma: no cover - compile
     that stops at the target)."""
     B, M = out.shape
     H, W = grid.shape[1], grid.shape[2]
-    for job in prange(B * M):
+    for job in range(B * M):
         b, m = job // M, job % M
         r0, c0 = sources[b, m, 0], sources[b, m, 1]
         tr, tc = targets[b, m, 0], targets[b, m, 1]
@@ -119,5 +124,5 @@ def reachable_kernel(grid, sources, targets, out):  # pragma: no cover - compile
 
 if HAVE_NUMBA:
     _search = njit(cache=True)(_search)
-    bits_and_distance_kernel = njit(parallel=True, cache=True)(bits_and_distance_kernel)
-    reachable_kernel = njit(parallel=True, cache=True)(reachable_kernel)
+    bits_and_distance_kernel = njit(cache=True)(bits_and_distance_kernel)
+    reachable_kernel = njit(cache=True)(reachable_kernel)
