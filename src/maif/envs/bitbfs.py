@@ -12,7 +12,7 @@ the distances themselves are never materialised.
 On the CPU (with numba) the public functions below run the compiled queue BFS of
 :mod:`maif.envs._numba_bfs` instead, which gives the same results: an env there reloads only
 the few instances that just finished, a batch too small for the layer-wise tensor ops to pay
-their per-call overhead (22 ms vs under 1 ms for one 32x32 instance of 10 agents).
+their per-call overhead (16.5 ms vs 0.4 ms for one 32x32 instance of 10 agents, 1 thread).
 
 Example:
     >>> import torch
