@@ -70,56 +70,32 @@ def bits_and_distance_kernel(grid, goals, bits, dist):  # pragma: no cover - com
         dist: out ``[B, M, H, W]`` int32, ``-1`` on obstacles and unreachable cells.
     """
     B, M, H, W = dist.shape
-    for job in range(B * M):
-        b, m = job // M, job % M
-        queue = np.empty(H * W, dtype=np.int64)
-        d = dist[b, m]
-        _search(grid, b, goals[b, m, 0], goals[b, m, 1], d, queue)
-        out = bits[b, m]
-        for r in range(H):
-            for c in range(W):
-                v = 0
-                if d[r, c] > 0:
-                    for k in range(4):
-                        nr, nc = r + _DR[k], c + _DC[k]
-                        if 0 <= nr < H and 0 <= nc < W and d[nr, nc] == d[r, c] - 1:
-                            v |= 1 << k
-                out[r, c] = v
+    queue = np.empty(H * W, dtype=np.int64)
+    for b in range(B):
+        for m in range(M):
+            d = dist[b, m]
+            _search(grid, b, goals[b, m, 0], goals[b, m, 1], d, queue)
+            for r in range(H):
+                for c in range(W):
+                    v = 0
+                    if d[r, c] > 0:
+                        for k in range(4):
+                            nr, nc = r + _DR[k], c + _DC[k]
+                            if 0 <= nr < H and 0 <= nc < W and d[nr, nc] == d[r, c] - 1:
+                                v |= 1 << k
+                    bits[b, m, r, c] = v
 
 
 def reachable_kernel(grid, sources, targets, out):  # pragma: no cover - compiled
-    """``out[b, m]``: whether ``targets[b, m]`` is reachable from ``sources[b, m]`` (a BFS
-    that stops at the target)."""
+    """``out[b, m]``: whether ``targets[b, m]`` is reachable from ``sources[b, m]``."""
     B, M = out.shape
     H, W = grid.shape[1], grid.shape[2]
-    for job in range(B * M):
-        b, m = job // M, job % M
-        r0, c0 = sources[b, m, 0], sources[b, m, 1]
-        tr, tc = targets[b, m, 0], targets[b, m, 1]
-        out[b, m] = False
-        if grid[b, r0, c0] or grid[b, tr, tc]:
-            continue
-        seen = np.zeros(H * W, dtype=np.bool_)
-        queue = np.empty(H * W, dtype=np.int64)
-        target = tr * W + tc
-        seen[r0 * W + c0] = True
-        queue[0] = r0 * W + c0
-        head, tail = 0, 1
-        while head < tail:
-            cell = queue[head]
-            head += 1
-            if cell == target:
-                out[b, m] = True
-                break
-            r, c = cell // W, cell % W
-            for k in range(4):
-                nr, nc = r + _DR[k], c + _DC[k]
-                if 0 <= nr < H and 0 <= nc < W and not grid[b, nr, nc]:
-                    n = nr * W + nc
-                    if not seen[n]:
-                        seen[n] = True
-                        queue[tail] = n
-                        tail += 1
+    queue = np.empty(H * W, dtype=np.int64)
+    dist = np.empty((H, W), dtype=np.int32)
+    for b in range(B):
+        for m in range(M):
+            _search(grid, b, sources[b, m, 0], sources[b, m, 1], dist, queue)
+            out[b, m] = dist[targets[b, m, 0], targets[b, m, 1]] >= 0
 
 
 if HAVE_NUMBA:
