@@ -8,7 +8,7 @@ from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import Compose, RewardSum, StepCounter, TransformedEnv
-from torchrl.envs.utils import RandomPolicy, check_env_specs
+from torchrl.envs.utils import RandomPolicy, check_env_specs, step_mdp
 
 from maif.data import save_instances
 from maif.envs import InstanceGenerator, MAiFEnv, PreferenceTransform, parse_actions
@@ -186,3 +186,62 @@ def test_type_checked_steps_match_the_fast_path():
         outs.append(env.step(td)["next"])
     assert (outs[0] == outs[1]).all()
     assert set(outs[0].keys(True, True)) == set(outs[1].keys(True, True))
+
+
+def _same_step(a: TensorDict, b: TensorDict) -> bool:
+    keys = [("agents", k) for k in ("observation", "relative_position", "mean_action", "reward")]
+    keys += [("agents", "position"), ("agents", "goal"), "done", "terminated"]
+    return all(torch.equal(a[k], b[k]) for k in keys)
+
+
+@pytest.mark.parametrize("backend", ["torch", "numba"])
+def test_subset_carries_on_with_those_envs(backend):
+    """A subset taken mid-episode steps exactly as those envs of the full batch do, across a
+    formation switch, and leaves the full env untouched."""
+    insts = InstanceGenerator(12, 3, 3, dynamic=True, switch_step=3, seed=4).sample(4)
+    env = MAiFEnv(instances=insts, batch_size=[4], backend=backend)
+    td = step_mdp(env.step(env.rand_action(env.reset())))  # step 1: the switch is pending
+    before = env.position.clone()
+    pick = torch.tensor([3, 1])
+    sub = env.subset(pick)
+    assert torch.equal(env.position, before) and sub.batch_size == torch.Size([2])
+    assert sub.instance_index.tolist() == [0, 1] and sub.step_count.tolist() == [1, 1]
+    std = td[pick]
+    gen = torch.Generator().manual_seed(0)
+    steps = 0
+    while not td["done"][pick].any() and steps < 10:
+        action = torch.nn.functional.one_hot(torch.randint(0, 5, (4, 3), generator=gen), 5)
+        td.set(("agents", "action"), action)
+        td.set("_step", ~td["done"])  # other envs of the batch may have ended
+        std.set(("agents", "action"), action[pick])
+        full, part = env.step(td), sub.step(std)
+        assert _same_step(full["next"][pick], part["next"])
+        td, std = step_mdp(full), step_mdp(part)
+        steps += 1
+    assert steps > 3  # past the switch
+    assert torch.equal(sub.goal, env.goal[pick])
+    assert torch.equal(sub.step_count, env.step_count[pick])
+
+
+def test_subset_of_a_finished_env_refuses_a_step_and_bad_subsets_name_the_problem():
+    env = sampled_env(B=3)
+    td = env.reset()
+    env._flags[:, 2] = True  # env 2's episode ended
+    sub = env.subset(torch.tensor([False, False, True]))
+    with pytest.raises(RuntimeError, match=r"envs \[0\] finished"):
+        sub.step(sub.rand_action(td[[2]]))
+    with pytest.raises(ValueError, match="env index 3 is off the batch"):
+        env.subset([0, 3])
+    with pytest.raises(ValueError, match="distinct"):
+        env.subset([1, 1])
+    with pytest.raises(ValueError, match=r"shape \[3\]"):
+        env.subset(torch.tensor([True, False]))
+    with pytest.raises(ValueError, match="at least one env"):
+        env.subset([])
+    with pytest.raises(ValueError, match="a mask with none"):
+        env.subset(torch.zeros(3, dtype=torch.bool))
+    with pytest.raises(ValueError, match="env indices or a"):
+        env.subset(torch.tensor([0.0]))
+    fresh = MAiFEnv(instances=InstanceGenerator(12, 3, 3, seed=0).sample(2), batch_size=[2])
+    with pytest.raises(RuntimeError, match="env 1 plays no instance yet"):
+        fresh.subset([1])

@@ -79,6 +79,9 @@ _ACTION_NAMES = "0 up, 1 down, 2 left, 3 right, 4 wait"
 _STEP_STATE = ("position", "step_count", "_last_action")
 #: ... and what a goal switch changes besides (only envs whose switch the step reaches)
 _SWITCH_STATE = ("goal", "_static", "_goal_offsets", "_distance")
+#: every per-env state tensor with the batch as its first dim (what :meth:`MAiFEnv.subset`
+#: copies; ``_flags`` has it second)
+_ENV_STATE = ("grid", "goals_switch", "switch_step", *_STEP_STATE, *_SWITCH_STATE)
 
 
 def _is_int(x) -> bool:
@@ -323,6 +326,90 @@ class MAiFEnv(EnvBase):
         self.instance_index = torch.full((B,), -1, dtype=torch.int64, device=dev)
         #: (done, terminated, truncated) ``[3, B, 1]`` of each env's last step; False at reset
         self._flags = torch.zeros(3, B, 1, dtype=torch.bool, device=dev)
+
+    # ------------------------------------------------------------------ subset
+    def subset(self, envs: torch.Tensor | list[int]) -> MAiFEnv:
+        """A new env that carries on with only ``envs`` of this one, each in its current state.
+
+        Env ``k`` of the new env (batch ``[len(envs)]``) is env ``envs[k]`` of this one in
+        mid-episode: positions, goals (a formation switch made or still pending), step counts,
+        last actions and done flags are copied, so stepping it gives what stepping those envs
+        here would. This env is not changed. In instance-set mode the new env's set is the
+        instances those envs play (its :attr:`instance_index` counts in that set, and resets
+        play them again from the first); in sampled mode it draws from the same generator
+        object. A batched rollout uses it to step only its unfinished envs: a ``"_step"`` mask
+        leaves envs out but still costs a step of the whole batch.
+
+        Args:
+            envs: distinct env indices in ``0..B-1`` (a list or an int tensor), or a ``[B]``
+                bool mask; at least one env.
+
+        Raises:
+            ValueError: no env, an index off the batch or repeated, or a mask of another shape.
+            RuntimeError: instance-set mode, and an env not reset yet (it plays no instance).
+
+        Example:
+            >>> from maif.envs import InstanceGenerator, MAiFEnv
+            >>> env = MAiFEnv(instances=InstanceGenerator(12, 3, 3, seed=0).sample(3),
+            ...               batch_size=[3])
+            >>> td = env.step(env.rand_action(env.reset()))
+            >>> sub = env.subset([2, 0])
+            >>> sub.batch_size, sub.step_count.tolist()
+            (torch.Size([2]), [1, 1])
+            >>> bool((sub.position == env.position[[2, 0]]).all())
+            True
+        """
+        B = self.batch_size[0]
+        index = torch.as_tensor(envs, device=self.device)
+        if index.numel() == 0:
+            raise ValueError("subset needs at least one env, got none")
+        if index.dtype == torch.bool:
+            if tuple(index.shape) not in ((B,), (B, 1)):
+                raise ValueError(
+                    f"a bool mask of envs must have shape [{B}] (one entry per env), got "
+                    f"{list(index.shape)}"
+                )
+            index = index.reshape(B).nonzero().squeeze(-1)
+        elif index.dtype.is_floating_point or index.dtype.is_complex or index.dim() > 1:
+            raise ValueError(
+                f"envs must be env indices or a [{B}] bool mask, got {index.dtype} of shape "
+                f"{list(index.shape)}"
+            )
+        index = index.reshape(-1).to(torch.int64)
+        if index.numel() == 0:
+            raise ValueError("subset needs at least one env, got a mask with none")
+        off = ((index < 0) | (index >= B)).nonzero().flatten()
+        if off.numel():
+            raise ValueError(
+                f"env index {int(index[off[0]])} is off the batch: indices are in 0..{B - 1}"
+            )
+        if torch.unique(index).numel() != index.numel():
+            raise ValueError(f"env indices must be distinct, got {index.tolist()}")
+        backend = "numba" if self._numba else "torch"
+        common = {
+            "batch_size": [index.numel()],
+            "fov": self.fov,
+            "max_steps": self.max_steps,
+            "device": self.device,
+            "backend": backend,
+            "categorical_actions": self.categorical_actions,
+        }
+        if self.instances is not None:
+            played = self.instance_index[index]
+            if bool((played < 0).any()):
+                raise RuntimeError(
+                    f"env {int(index[played < 0][0])} plays no instance yet: reset the env "
+                    "before taking a subset of it"
+                )
+            new = MAiFEnv(instances=self.instances[played], **common)
+            new.instance_index = torch.arange(index.numel(), device=self.device)
+        else:
+            new = MAiFEnv(generator=self.generator, num_agents=self.num_agents, **common)
+            new.instance_index = self.instance_index[index].clone()
+        for name in _ENV_STATE:
+            setattr(new, name, getattr(self, name)[index].clone())
+        new._flags = self._flags[:, index].clone()
+        return new
 
     # ------------------------------------------------------------------ seeding
     def _set_seed(self, seed: int | None) -> None:

@@ -128,7 +128,12 @@ def _rollout(
     env, policy, max_steps: int, stochastic: bool, shield_grid: torch.Tensor | None = None
 ) -> dict[str, torch.Tensor]:
     """One batch to the end; ``shield_grid`` (the chunk's ``[B, H, W]`` map) turns the
-    CS-PIBT shield on."""
+    CS-PIBT shield on.
+
+    Finished envs sit out: under a ``"_step"`` mask while they are at most half of the envs
+    stepped, and once they are more, the env continues with the unfinished ones only
+    (:meth:`MAiFEnv.subset`), so the instance that fails does not keep the whole batch stepping
+    to ``max_steps``. ``alive`` maps the stepped envs to the batch's instances."""
     start = time.perf_counter()
     mode = ExplorationType.RANDOM if stochastic else ExplorationType.DETERMINISTIC
     with set_exploration_type(mode):
@@ -138,25 +143,37 @@ def _rollout(
         finished = torch.zeros(n, dtype=torch.bool)
         makespan = torch.full((n,), -1, dtype=torch.int64)
         collisions = torch.zeros(n, dtype=torch.int64)
+        alive = torch.arange(n)
         if shield_grid is not None:
             priorities = torch.zeros(td["agents", "position"].shape[:2], dtype=torch.float64)
         for t in range(1, max_steps + 1):
-            if bool(finished.any()):  # finished envs sit out (the env refuses to step them)
-                td.set("_step", ~finished[:, None].to(td.device))
-            td = _act(policy, td, finished)
+            sitting = finished[alive]
+            if 2 * int(sitting.sum()) > alive.numel():
+                keep = (~sitting).nonzero().squeeze(-1)
+                env = _subset(env, keep)
+                td = td[keep.to(td.device)].exclude("_step")
+                alive, sitting = alive[keep], sitting[keep]
+                if shield_grid is not None:
+                    shield_grid, priorities = shield_grid[keep], priorities[keep]
+            if bool(sitting.any()):  # finished envs sit out (the env refuses to step them)
+                td.set("_step", ~sitting[:, None].to(td.device))
+            td = _act(policy, td, sitting)
             if shield_grid is not None:
                 _shield_step(td, shield_grid, priorities)
             td = env.step(td)
             nxt = td["next"]
             pos = nxt["agents", "position"].cpu()
+            last = positions[-1][alive]
             # an agent collided iff the env did not take it where its action pointed
-            wanted = positions[-1] + ACTION_DELTAS[td.get(ACTION_KEY).argmax(-1).cpu()]
-            collisions += ((wanted != pos).any(-1) & ~finished[:, None]).sum(-1)
-            positions.append(torch.where(finished[:, None, None], positions[-1], pos))
-            done = nxt["done"].reshape(-1).cpu() & ~finished
+            wanted = last + ACTION_DELTAS[td.get(ACTION_KEY).argmax(-1).cpu()]
+            collisions[alive] += ((wanted != pos).any(-1) & ~sitting[:, None]).sum(-1)
+            now = positions[-1].clone()
+            now[alive] = torch.where(sitting[:, None, None], last, pos)
+            positions.append(now)
+            done = nxt["done"].reshape(-1).cpu() & ~sitting
             term = nxt["terminated"].reshape(-1).cpu() & done
-            makespan[term] = t
-            finished |= done
+            makespan[alive[term]] = t
+            finished[alive[done]] = True
             if bool(finished.all()):
                 break
             if shield_grid is not None:
@@ -170,6 +187,11 @@ def _rollout(
         "runtime_s": torch.full((n,), wall / n, dtype=torch.float64),
         "collisions": collisions,
     }
+
+
+def _subset(env: TransformedEnv, keep: torch.Tensor) -> TransformedEnv:
+    """The rollout's env continued with the envs ``keep`` only (state and transforms)."""
+    return TransformedEnv(env.base_env.subset(keep), env.transform.clone())
 
 
 def _act(policy, td, finished: torch.Tensor):
