@@ -196,8 +196,8 @@ def _subset(env: TransformedEnv, keep: torch.Tensor) -> TransformedEnv:
 
 def _act(policy, td, finished: torch.Tensor):
     """The policy's step on the envs still running only: a finished env sits out of the step,
-    so its observations are not run through the network (the instance that fails keeps the
-    batch rolling to ``max_steps``, and the policy is most of a step's cost); the policy's
+    so its observations are not run through the network (the policy is most of a step's
+    cost, and the env is subset only once most of its envs have finished); the policy's
     entries of a finished env are zero, its action a wait (which the env checks, then undoes
     with the rest of the env's step)."""
     if not bool(finished.any()):
