@@ -226,6 +226,9 @@ def test_subset_carries_on_with_those_envs(backend):
 def test_subset_of_a_finished_env_refuses_a_step_and_bad_subsets_name_the_problem():
     env = sampled_env(B=3)
     td = env.reset()
+    sampled = env.subset([1])  # sampled mode: the same generator, env 1's state
+    assert torch.equal(sampled.position, env.position[[1]]) and sampled.generator is env.generator
+    assert sampled.reset()["agents", "position"].shape == (1, 4, 2)
     env._flags[:, 2] = True  # env 2's episode ended
     sub = env.subset(torch.tensor([False, False, True]))
     with pytest.raises(RuntimeError, match=r"envs \[0\] finished"):
