@@ -294,6 +294,15 @@ SHIELD_MAP_SIZES = (32,)
 LABEL[SHIELD_ROW] = "MFC-EQ + CS-PIBT shield"
 PARAM_LABEL[SHIELD_ROW] = PARAM_LABEL["mfceq"]
 COLORS[SHIELD_ROW] = "tab:orange"
+#: The other extra row (issue 15, optional): the MFC-EQ policy with the stall escape
+#: (:mod:`maif.solvers.escape`, patience 3, beta 2), on every setting of Tables II-IV and the
+#: ``movingai`` group; never the ``mfceq`` row either.
+ESCAPE_ROW = "mfceq_escape"
+ESCAPE_OPTIONS = {"escape": 3}
+ESCAPE_GROUPS = ("table2", "table3", "table4", "movingai")
+LABEL[ESCAPE_ROW] = "MFC-EQ + stall escape"
+PARAM_LABEL[ESCAPE_ROW] = PARAM_LABEL["mfceq"]
+COLORS[ESCAPE_ROW] = "tab:brown"
 
 
 def _steps(lo: float, hi: float, step: float) -> tuple[float, ...]:
@@ -1168,28 +1177,75 @@ def row_param(record: dict, label: str) -> str:
 
 
 def table_rows(group: str, setting: Setting) -> list[tuple[str, str, float, dict]]:
-    """The rows of one setting of Tables II-IV: ``(row, solver, param, extra options)``.
+    """The rows of one setting of Tables II-IV and the ``movingai`` group: ``(row, solver,
+    param, extra options)``.
 
-    :data:`TABLE_SOLVERS`, plus, on Table II's 32 x 32 settings only, the shielded MFC-EQ row
-    (:data:`SHIELD_ROW`) right after the pure policy's row.
+    :data:`TABLE_SOLVERS`, plus right after the pure policy's row: on Table II's 32 x 32
+    settings the shielded MFC-EQ row (:data:`SHIELD_ROW`), and in :data:`ESCAPE_GROUPS` the
+    MFC-EQ row with the stall escape (:data:`ESCAPE_ROW`).
 
     Example:
         >>> [r[0] for r in table_rows("table2", Setting(32, 9, 20))]
-        ['mfceq', 'mfceq_shield', 'spp', 'swarm']
-        >>> [r[0] for r in table_rows("table2", Setting(48, 9, 20))]
-        ['mfceq', 'spp', 'swarm']
+        ['mfceq', 'mfceq_shield', 'mfceq_escape', 'spp', 'swarm']
+        >>> [r[0] for r in table_rows("table3", Setting(48, 9, 16))]
+        ['mfceq', 'mfceq_escape', 'spp', 'swarm']
+        >>> table_rows("table2", Setting(48, 9, 20))[1]
+        ('mfceq_escape', 'mfceq', 0.5, {'escape': 3})
     """
     rows = [(name, name, param, {}) for name, param in TABLE_SOLVERS]
+    k = next(i for i, r in enumerate(rows) if r[0] == "mfceq")
+    param = rows[k][2]
+    extra = []
     if group == "table2" and setting.map_size in SHIELD_MAP_SIZES:
-        k = next(i for i, r in enumerate(rows) if r[0] == "mfceq")
-        rows.insert(k + 1, (SHIELD_ROW, "mfceq", rows[k][2], dict(SHIELD_OPTIONS)))
-    return rows
+        extra.append((SHIELD_ROW, "mfceq", param, dict(SHIELD_OPTIONS)))
+    if group in ESCAPE_GROUPS:
+        extra.append((ESCAPE_ROW, "mfceq", param, dict(ESCAPE_OPTIONS)))
+    return rows[: k + 1] + extra + rows[k + 1 :]
+
+
+def extra_row_notes(rows: set[str]) -> list[str]:
+    """The paragraphs that explain the extra MFC-EQ rows among ``rows`` (row keys).
+
+    Example:
+        >>> extra_row_notes({"mfceq", "spp"})
+        []
+        >>> extra_row_notes({"mfceq_escape"})[0][:25]
+        '**MFC-EQ + stall escape**'
+    """
+    lines = []
+    if SHIELD_ROW in rows:
+        lines += [
+            f"**{LABEL[SHIELD_ROW]}** (beyond the paper; issue 15): the same MFC-EQ policy "
+            "(the same preference, checkpoint and sampling) executed through the CS-PIBT "
+            "execution-time collision shield (`solver.shield=pibt`, `maif.solvers.shield`, "
+            "after Veerapaneni et al. 2024): each step PIBT turns the agents' ranked actions "
+            "(the policy's own action first) into a joint action without collisions. No "
+            "training is involved. It is reported on the "
+            + " / ".join(f"{L} x {L}" for L in SHIELD_MAP_SIZES)
+            + " settings only, as its own row beside the pure policy's row (which it never "
+            "replaces); the paper has no numbers for it (`-`).",
+            "",
+        ]
+    if ESCAPE_ROW in rows:
+        patience = ESCAPE_OPTIONS["escape"]
+        lines += [
+            f"**{LABEL[ESCAPE_ROW]}** (beyond the paper; issue 15): the same MFC-EQ policy "
+            f"with the execution-time stall escape (`solver.escape={patience}`, "
+            "`maif.solvers.escape`): each step, every agent off its goal that has not moved "
+            f"for {patience} steps, and every agent on its goal 4-adjacent to one, draws its "
+            "action from the same network's `softmax(2 omega^T Q)` instead of the policy's "
+            "beta-50 action, so a seated agent can make way. No training is involved. Its "
+            "own row beside the pure policy's (which it never replaces); the paper has no "
+            "numbers for it (`-`).",
+            "",
+        ]
+    return lines
 
 
 def run_table(group: str, args, records: list[dict]) -> tuple[list[str], dict]:
     title, key_name, items, paper = table_settings(group)
     rows, points, setting_rows = [], [], []
-    shielded = False
+    seen: set[str] = set()
     for key, setting in items:
         td = instance_set(setting, args.num, args.seed, args.cache)
         set_name = setting.cache_name(args.num, args.seed)
@@ -1201,8 +1257,8 @@ def run_table(group: str, args, records: list[dict]) -> tuple[list[str], dict]:
             records.append(
                 {"group": group, "setting": asdict(setting), "key": str(key), "row": row, **r}
             )
-            p = paper[key].get(row)  # the shielded row has no paper numbers
-            shielded |= row == SHIELD_ROW
+            p = paper[key].get(row)  # the extra rows have no paper numbers
+            seen.add(row)
             rows.append(
                 [
                     str(key),
@@ -1226,19 +1282,7 @@ def run_table(group: str, args, records: list[dict]) -> tuple[list[str], dict]:
         "paper's parameters).",
         "",
     ]
-    if shielded:
-        lines += [
-            f"**{LABEL[SHIELD_ROW]}** (beyond the paper; issue 15): the same MFC-EQ policy "
-            "(the same preference, checkpoint and sampling) executed through the CS-PIBT "
-            "execution-time collision shield (`solver.shield=pibt`, `maif.solvers.shield`, "
-            "after Veerapaneni et al. 2024): each step PIBT turns the agents' ranked actions "
-            "(the policy's own action first) into a joint action without collisions. No "
-            "training is involved. It is reported on the "
-            + " / ".join(f"{L} x {L}" for L in SHIELD_MAP_SIZES)
-            + " settings only, as its own row beside the pure policy's row (which it never "
-            "replaces); the paper has no numbers for it (`-`).",
-            "",
-        ]
+    lines += extra_row_notes(seen)
     lines += [
         f"`{PAIRED_HEAD[0]}`: the per-instance MIX(0.5) of the row minus our SWARM's on the "
         "same instance, over the n instances both solved, with its 95 % bootstrap interval "
@@ -1353,16 +1397,17 @@ def run_movingai(args, records: list[dict]) -> tuple[list[str], dict]:
     H, W = td["grid"].shape[-2:]
     F0 = sum(float(formation_deviation(td["starts"][i], td["goals"][i])) for i in range(n)) / n
     key = f"{H}x{W}, M={M}"
-    rows, points, mfceq = [], [], None
-    for name, param in TABLE_SOLVERS:
+    rows, points, summaries = [], [], {}
+    for row, name, param, extra in table_rows("movingai", MOVINGAI_SETTING):
         option = args.mfceq_option if name == "mfceq" else None  # as in Tables II-IV
-        r = evaluate(name, param, td, args, option=option, set_name=set_name)
-        records.append({"group": "movingai", "key": key, **r})
+        r = evaluate(name, param, td, args, option=option, extra=extra or None, set_name=set_name)
+        records.append({"group": "movingai", "key": key, "row": row, **r})
         rows.append(
-            [key, f"{LABEL[name]} ({row_param(r, PARAM_LABEL[name])})", *ours_cells(r["summary"])]
+            [key, f"{LABEL[row]} ({row_param(r, PARAM_LABEL[row])})", *ours_cells(r["summary"])]
         )
-        points.append((key, name, r["summary"], None))
-        mfceq = r["summary"] if name == "mfceq" else mfceq
+        points.append((key, row, r["summary"], None))
+        summaries[row] = r["summary"]
+    mfceq = summaries["mfceq"]
     met = mfceq["success_rate"] >= MOVINGAI_TARGET
     title = "Beyond the paper: scattered starts and goal formations (MovingAI-style)"
     lines = header(title, args, n, instances=source)
@@ -1375,7 +1420,9 @@ def run_movingai(args, records: list[dict]) -> tuple[list[str], dict]:
         *md_table(["instances", "solver", *OURS_HEAD], rows),
         "",
         f"Target (issue 15): MFC-EQ success >= {MOVINGAI_TARGET:g}: "
-        f"{'met' if met else 'not met'} ({mfceq['success_rate']:.2f}).",
+        f"{'met' if met else 'not met'} ({mfceq['success_rate']:.2f}; the pure policy's row).",
+        "",
+        *extra_row_notes(set(summaries)),
     ]
     spec = {
         "kind": "table",

@@ -110,11 +110,14 @@ BUILTIN_SOLVERS: dict[str, SolverSpec] = {
             "device",
             "time_limit_s",
             "shield",
+            "escape",
+            "escape_beta",
         ),
         "the learned MFC-EQ policy at preference lam (solver.preference in [0, 1]), or at the "
         "preference that minimises MIX(mu) (solver.mix_lambda=mu; calibrated or analytic); "
         "Boltzmann with solver.beta (default 50), greedy with solver.beta=null; "
-        "solver.shield=pibt executes it through the CS-PIBT collision shield",
+        "solver.shield=pibt executes it through the CS-PIBT collision shield, solver.escape=K "
+        "with the stall escape (patience K, solver.escape_beta=2)",
     ),
 }
 

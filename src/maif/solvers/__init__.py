@@ -12,6 +12,8 @@
   (``solver=mfceq``) and :func:`~maif.solvers.learned.load_policy_network`.
 - :mod:`maif.solvers.shield`: :func:`~maif.solvers.shield.cs_pibt`, the CS-PIBT
   execution-time collision shield of the learned solver (``solver.shield=pibt``).
+- :mod:`maif.solvers.escape`: :class:`~maif.solvers.escape.StallEscape`, the learned
+  solver's execution-time stall escape (``solver.escape=K``).
 
 This package exports the protocol, the validator and the graph; the rollout and the learned
 solver are imported from their modules, as they import TorchRL, which the planners and the

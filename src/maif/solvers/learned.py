@@ -7,7 +7,8 @@ set at once (``solve_set``), stepping all instances together in one ``MAiFEnv`` 
 batch wall time divided by the batch size. :func:`load_policy_network` rebuilds the network of
 a ``maif train`` checkpoint; without one, the model shipped with maif
 (:data:`PACKAGED_CHECKPOINT`) is used. ``solver.shield=pibt`` executes the policy through the
-CS-PIBT collision shield (:mod:`maif.solvers.shield`); the default is the pure policy.
+CS-PIBT collision shield (:mod:`maif.solvers.shield`), ``solver.escape=3`` with the stall
+escape (:mod:`maif.solvers.escape`); the default is the pure policy.
 
 Example:
     >>> from maif.envs import InstanceGenerator
@@ -27,6 +28,7 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 
+from maif.solvers.escape import make_escape
 from maif.solvers.protocol import Plan
 from maif.solvers.rollout import policy_rollout
 from maif.solvers.shield import check_shield
@@ -146,6 +148,11 @@ class MFCEQSolver:
             (:func:`maif.solvers.shield.cs_pibt`; the policy's action is each agent's first
             choice), so no agent ever collides. A separate solver row, never the pure
             policy's.
+        escape: ``None`` (default: off) or the patience ``K >= 1`` of the stall escape
+            (:class:`maif.solvers.escape.StallEscape`): an agent off its goal that has not
+            moved for ``K`` steps, and each agent on its goal 4-adjacent to it, samples its
+            action at the inverse temperature ``escape_beta``. A separate solver row too.
+        escape_beta: the escape's inverse temperature (default 2; only with ``escape``).
     """
 
     parallel = False
@@ -162,6 +169,8 @@ class MFCEQSolver:
         device: str = "cpu",
         time_limit_s: float | None = None,
         shield: str | None = None,
+        escape: int | None = None,
+        escape_beta: float = 2.0,
     ) -> None:
         if preference is not None and mix_lambda is not None:
             raise ValueError(
@@ -185,6 +194,7 @@ class MFCEQSolver:
         self.beta = None if beta is None else float(beta)
         self.seed = int(seed)
         self.shield = check_shield(shield, "solver.shield")
+        self.escape = make_escape(escape, escape_beta, "solver.escape")
         self.max_steps = int(max_steps)
         self.batch_size = int(batch_size)
         self.device = device
@@ -251,6 +261,7 @@ class MFCEQSolver:
             beta=self.beta,
             seed=self.seed,
             shield=self.shield,
+            escape=self.escape,
         )
         plans = []
         for i in range(instances.shape[0]):

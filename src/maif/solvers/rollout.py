@@ -8,7 +8,9 @@ evaluations and the preference calibration run. :func:`greedy_rollout` is the sa
 under its older name (it ran the greedy policy only when it was named). With
 ``shield="pibt"`` every joint action goes through the CS-PIBT collision shield of
 :mod:`maif.solvers.shield` before the env steps (no agent collides; the policy's own action is
-each agent's first choice); the default ``shield=None`` runs the pure policy.
+each agent's first choice); the default ``shield=None`` runs the pure policy. With
+``escape=StallEscape(...)`` (:mod:`maif.solvers.escape`) the agents of a stall sample their
+actions at a low inverse temperature (before the shield, where both are on).
 
 Example:
     >>> from maif.envs import InstanceGenerator
@@ -34,6 +36,7 @@ from maif.envs import MAiFEnv, PreferenceTransform
 from maif.envs.dynamics import ACTION_DELTAS, WAIT
 from maif.modules import make_mfq_policy
 from maif.modules.keys import ACTION_KEY, SCALAR_VALUE_KEY
+from maif.solvers.escape import StallEscape
 from maif.solvers.shield import check_shield, cs_pibt, update_priorities
 
 __all__ = ["greedy_rollout", "policy_rollout"]
@@ -51,6 +54,7 @@ def policy_rollout(
     beta: float | None = None,
     seed: int = 0,
     shield: str | None = None,
+    escape: StallEscape | None = None,
 ) -> dict[str, torch.Tensor]:
     """Roll the policy out on every instance of a set: greedy ``argmax_a omega^T Q``, or the
     paper's Boltzmann policy ``a ~ softmax(beta * omega^T Q)`` per agent when ``beta`` is given.
@@ -73,6 +77,10 @@ def policy_rollout(
             every agent's first choice, its other actions follow by ``omega^T Q``, and PIBT
             (priorities from :func:`~maif.solvers.shield.update_priorities`, reset at every
             episode start) turns them into a joint action that collides nobody.
+        escape: ``None`` (the pure policy) or a :class:`~maif.solvers.escape.StallEscape`:
+            each step, the agents it names (stuck off their goals for ``patience`` steps, and
+            their seated neighbours) draw their actions from ``softmax(escape.beta *
+            omega^T Q)`` (from the seeded generator) instead of the policy's.
 
     Returns:
         ``{"paths" [N, M, T+1, 2], "success" [N], "makespan" [N] (-1 on failure),
@@ -81,6 +89,10 @@ def policy_rollout(
         an obstacle, a swap or a contested cell: DESIGN §1), 0 with the shield.
     """
     check_shield(shield)
+    if escape is not None and not isinstance(escape, StallEscape):
+        raise TypeError(
+            f"escape must be a maif.solvers.escape.StallEscape or None, got {type(escape).__name__}"
+        )
     if beta is None:
         policy = make_mfq_policy(value_network, exploration="greedy")
     elif not beta > 0:
@@ -105,7 +117,7 @@ def policy_rollout(
         with torch.random.fork_rng(devices=[]):  # seeded sampling, the caller's RNG untouched
             torch.manual_seed(seed + lo)
             grid = chunk["grid"] if shield is not None else None
-            chunks.append(_rollout(env, policy, max_steps, beta is not None, grid))
+            chunks.append(_rollout(env, policy, max_steps, beta is not None, grid, escape))
     T = max(c["paths"].shape[2] for c in chunks)
     paths = torch.cat(
         [
@@ -125,10 +137,16 @@ def policy_rollout(
 
 
 def _rollout(
-    env, policy, max_steps: int, stochastic: bool, shield_grid: torch.Tensor | None = None
+    env,
+    policy,
+    max_steps: int,
+    stochastic: bool,
+    shield_grid: torch.Tensor | None = None,
+    escape: StallEscape | None = None,
 ) -> dict[str, torch.Tensor]:
     """One batch to the end; ``shield_grid`` (the chunk's ``[B, H, W]`` map) turns the
-    CS-PIBT shield on.
+    CS-PIBT shield on, ``escape`` the stall escape (``still`` counts each agent's steps
+    without a move).
 
     Finished envs sit out: under a ``"_step"`` mask while they are at most half of the envs
     stepped, and once they are more, the env continues with the unfinished ones only
@@ -144,6 +162,7 @@ def _rollout(
         makespan = torch.full((n,), -1, dtype=torch.int64)
         collisions = torch.zeros(n, dtype=torch.int64)
         alive = torch.arange(n)
+        still = torch.zeros(td["agents", "position"].shape[:2], dtype=torch.int64)
         if shield_grid is not None:
             priorities = torch.zeros(td["agents", "position"].shape[:2], dtype=torch.float64)
         for t in range(1, max_steps + 1):
@@ -152,12 +171,14 @@ def _rollout(
                 keep = (~sitting).nonzero().squeeze(-1)
                 env = _subset(env, keep)
                 td = td[keep.to(td.device)].exclude("_step")
-                alive, sitting = alive[keep], sitting[keep]
+                alive, sitting, still = alive[keep], sitting[keep], still[keep]
                 if shield_grid is not None:
                     shield_grid, priorities = shield_grid[keep], priorities[keep]
             if bool(sitting.any()):  # finished envs sit out (the env refuses to step them)
                 td.set("_step", ~sitting[:, None].to(td.device))
             td = _act(policy, td, sitting)
+            if escape is not None:
+                _escape_step(td, escape, still, sitting)
             if shield_grid is not None:
                 _shield_step(td, shield_grid, priorities)
             td = env.step(td)
@@ -170,6 +191,7 @@ def _rollout(
             now = positions[-1].clone()
             now[alive] = torch.where(sitting[:, None, None], last, pos)
             positions.append(now)
+            still = torch.where((pos == last).all(-1), still + 1, 0)
             done = nxt["done"].reshape(-1).cpu() & ~sitting
             term = nxt["terminated"].reshape(-1).cpu() & done
             makespan[alive[term]] = t
@@ -211,6 +233,19 @@ def _act(policy, td, finished: torch.Tensor):
         td.set(key, full)
     td.get(ACTION_KEY)[~running, ..., WAIT] = 1  # the rollout's policies act one-hot
     return td
+
+
+def _escape_step(td, escape: StallEscape, still: torch.Tensor, sitting: torch.Tensor) -> None:
+    """Replace the one-hot actions in ``td`` of the agents of a stall (``escape.escaping``;
+    never those of a finished env) by draws at the escape's inverse temperature."""
+    hot = escape.escaping(
+        td.get(("agents", "position")).cpu(), td.get(("agents", "goal")).cpu(), still
+    )
+    hot &= ~sitting[:, None]
+    if bool(hot.any()):
+        action = td.get(ACTION_KEY)
+        scores = td.get(SCALAR_VALUE_KEY).detach().cpu()
+        td.set(ACTION_KEY, escape.actions(action.cpu(), scores, hot).to(action.device))
 
 
 def _shield_step(td, grid: torch.Tensor, priorities: torch.Tensor) -> None:
