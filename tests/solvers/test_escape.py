@@ -16,6 +16,7 @@ from maif.solvers import Instance, validate_solution
 from maif.solvers.escape import StallEscape, make_escape
 from maif.solvers.learned import MFCEQSolver, load_policy_network
 from maif.solvers.rollout import policy_rollout
+from tests.solvers.test_shield import ConstantQ
 
 
 def escaping(text: str, still: list[int], patience: int = 3) -> str:
@@ -119,21 +120,10 @@ def test_solver_options_build_the_rule_and_name_themselves_in_errors():
 # ------------------------------------------------------------------------------ rollouts
 
 
-class _Constant(torch.nn.Module):
-    """A stand-in Q-network: the same vector Q-values for every agent (both objectives)."""
-
-    def __init__(self, q: list[float]) -> None:
-        super().__init__()
-        self.register_buffer("q", torch.tensor(q))
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.q.expand(*obs.shape[:2], 5)[..., None].expand(-1, -1, -1, 2).clone()
-
-
 #: Waiting is the best action, by a margin that the greedy policy always keeps and the
 #: escape's beta 2 mostly does not (each move about 0.15, waiting 0.4).
 WAITER = TensorDictModule(
-    _Constant([0.0, 0.0, 0.0, 0.0, 0.5]),
+    ConstantQ([0.0, 0.0, 0.0, 0.0, 0.5]),
     in_keys=[("agents", "observation")],
     out_keys=[("agents", "action_value")],
 )

@@ -295,7 +295,7 @@ def test_bad_input_is_a_clear_error():
 # ------------------------------------------------------------------------------ rollouts
 
 
-class _Constant(torch.nn.Module):
+class ConstantQ(torch.nn.Module):
     """A stand-in Q-network: the same vector Q-values for every agent (both objectives)."""
 
     def __init__(self, q: list[float]) -> None:
@@ -309,7 +309,7 @@ class _Constant(torch.nn.Module):
 def test_rollout_counts_collisions_and_the_shield_removes_them():
     # the agent always prefers up (off the map), then right, down, left, wait
     net = TensorDictModule(
-        _Constant([5.0, 3.0, 2.0, 4.0, 0.0]),
+        ConstantQ([5.0, 3.0, 2.0, 4.0, 0.0]),
         in_keys=[("agents", "observation")],
         out_keys=[("agents", "action_value")],
     )
