@@ -23,7 +23,10 @@ Groups (``--groups``, comma-separated, default all):
   SWARM (w 1.0); on the 32 x 32 settings also "MFC-EQ + CS-PIBT shield" (beyond the paper,
   issue 15): the same policy executed through the collision shield
   (``solver.shield=pibt``, :mod:`maif.solvers.shield`), a row of its own beside the pure
-  policy's, which it never replaces; the paper has no numbers for it.
+  policy's, which it never replaces; the paper has no numbers for it. On every setting of
+  Tables II-IV and the ``movingai`` group also "MFC-EQ + stall escape" (``solver.escape=3``,
+  :mod:`maif.solvers.escape`) and "MFC-EQ + stall escape + CS-PIBT shield" (both options),
+  rows of their own in the same way.
 - ``table3``: L in {32, 48, 64} x f in {7, 9, 11}, M = 16, same solvers. Its (48, 9) set is
   the set of ``table1`` (same generator arguments, same cache entry), as in the paper, whose
   Table I row omega(0.5) equals its Table III row (48, 9).
@@ -74,25 +77,25 @@ Two workers on two free cores shorten the planner part.
 
 Results cache (``--results-cache DIR``, default ``benchmarks/.cache/results``, git-ignored):
 every row (one solver at one parameter value on one instance set) is written there as one JSON
-file as soon as it finishes (a temporary file renamed into place), and a later run that asks
-for the same row loads it instead of computing it (logged as ``cached: ... measured TIME``).
-A row's key is everything its result depends on: the solver and its options as passed to
-``make_solver`` (the parameter, the time limit: ``--time-limit`` for the planners,
-``--mfceq-time-limit`` for MFC-EQ; for MFC-EQ also the device, the option the value goes to,
-which ``--mfceq-option`` picks, the shield, and the SHA-256 of the checkpoint file, not its
-path), the instance set's cache name (its size, so ``--jsa-num``'s cap, and seed) with the
-SHA-256 of its content (a regenerated or different set never hits), and the SHA-256 of the
-``maif`` sources that compute the row (``PLANNER_SOURCES``; ``MFCEQ_SOURCES`` for MFC-EQ). So
-the planner rows, nearly all of a full run's time, are computed once and survive a new
-checkpoint, whose own rows alone are computed, and a run killed midway resumes at the row it
-was on. ``--workers``, the machine and its load are not in the key: a cached row's numbers,
-runtimes and timeouts are those of the run that measured it; its file records when (ISO time),
-on which machine, with which maif revision and how many workers, and each ``paper_<group>.md``
-lists its cached rows with that origin below its table (a run that computes every row writes
-the files as before). A file that cannot be read or does not fit its row is reported (a
-warning naming the file) and recomputed, never used. ``--no-results-cache`` computes every row
-and neither reads nor writes the cache; deleting the directory empties it. In ``--json`` a
-loaded row carries ``cached`` (its file and origin).
+file as soon as it finishes (a temporary file renamed into place), and a later run that asks for
+the same row loads it instead of computing it (logged as ``cached: ... measured TIME``). A row's
+key is everything its result depends on: the solver and its options as passed to ``make_solver``
+(the parameter, the time limit: ``--time-limit`` for the planners, ``--mfceq-time-limit`` for
+MFC-EQ; for MFC-EQ also the device, the option the value goes to, which ``--mfceq-option``
+picks, the shield and the escape, and the SHA-256 of the checkpoint file, not its path), the
+instance set's cache name (its size, so ``--jsa-num``'s cap, and seed) with the SHA-256 of its
+content (a regenerated or different set never hits), and the SHA-256 of the ``maif`` sources
+that compute the row (``PLANNER_SOURCES``; ``MFCEQ_SOURCES`` for MFC-EQ). So the planner rows,
+nearly all of a full run's time, are computed once and survive a new checkpoint, whose own rows
+alone are computed, and a run killed midway resumes at the row it was on. ``--workers``, the
+machine and its load are not in the key: a cached row's numbers, runtimes and timeouts are those
+of the run that measured it; its file records when (ISO time), on which machine, with which maif
+revision and how many workers, and each ``paper_<group>.md`` lists its cached rows with that
+origin below its table (a run that computes every row writes the files as before). A file that
+cannot be read or does not fit its row is reported (a warning naming the file) and recomputed,
+never used. ``--no-results-cache`` computes every row and neither reads nor writes the cache;
+deleting the directory empties it. In ``--json`` a loaded row carries ``cached`` (its file and
+origin).
 
 Usage::
 
@@ -303,6 +306,19 @@ ESCAPE_GROUPS = ("table2", "table3", "table4", "movingai")
 LABEL[ESCAPE_ROW] = "MFC-EQ + stall escape"
 PARAM_LABEL[ESCAPE_ROW] = PARAM_LABEL["mfceq"]
 COLORS[ESCAPE_ROW] = "tab:brown"
+#: Both: the escape's draws are each escaping agent's first choice, the shield removes the
+#: collisions (every setting of :data:`ESCAPE_GROUPS`).
+ESCAPE_SHIELD_ROW = "mfceq_escape_shield"
+LABEL[ESCAPE_SHIELD_ROW] = "MFC-EQ + stall escape + CS-PIBT shield"
+PARAM_LABEL[ESCAPE_SHIELD_ROW] = PARAM_LABEL["mfceq"]
+COLORS[ESCAPE_SHIELD_ROW] = "tab:pink"
+#: The extra MFC-EQ rows in their order after the pure policy's: ``(row, solver options,
+#: where: (group, setting) -> bool)``.
+EXTRA_ROWS = (
+    (SHIELD_ROW, SHIELD_OPTIONS, lambda g, s: g == "table2" and s.map_size in SHIELD_MAP_SIZES),
+    (ESCAPE_ROW, ESCAPE_OPTIONS, lambda g, s: g in ESCAPE_GROUPS),
+    (ESCAPE_SHIELD_ROW, {**ESCAPE_OPTIONS, **SHIELD_OPTIONS}, lambda g, s: g in ESCAPE_GROUPS),
+)
 
 
 def _steps(lo: float, hi: float, step: float) -> tuple[float, ...]:
@@ -1180,26 +1196,26 @@ def table_rows(group: str, setting: Setting) -> list[tuple[str, str, float, dict
     """The rows of one setting of Tables II-IV and the ``movingai`` group: ``(row, solver,
     param, extra options)``.
 
-    :data:`TABLE_SOLVERS`, plus right after the pure policy's row: on Table II's 32 x 32
-    settings the shielded MFC-EQ row (:data:`SHIELD_ROW`), and in :data:`ESCAPE_GROUPS` the
-    MFC-EQ row with the stall escape (:data:`ESCAPE_ROW`).
+    :data:`TABLE_SOLVERS`, plus right after the pure policy's row the :data:`EXTRA_ROWS` of
+    the setting: on Table II's 32 x 32 settings the shielded MFC-EQ row (:data:`SHIELD_ROW`),
+    and in :data:`ESCAPE_GROUPS` the MFC-EQ rows with the stall escape, alone
+    (:data:`ESCAPE_ROW`) and with the shield (:data:`ESCAPE_SHIELD_ROW`).
 
     Example:
-        >>> [r[0] for r in table_rows("table2", Setting(32, 9, 20))]
-        ['mfceq', 'mfceq_shield', 'mfceq_escape', 'spp', 'swarm']
+        >>> [r[0] for r in table_rows("table2", Setting(32, 9, 20))][:4]
+        ['mfceq', 'mfceq_shield', 'mfceq_escape', 'mfceq_escape_shield']
         >>> [r[0] for r in table_rows("table3", Setting(48, 9, 16))]
-        ['mfceq', 'mfceq_escape', 'spp', 'swarm']
+        ['mfceq', 'mfceq_escape', 'mfceq_escape_shield', 'spp', 'swarm']
         >>> table_rows("table2", Setting(48, 9, 20))[1]
         ('mfceq_escape', 'mfceq', 0.5, {'escape': 3})
     """
     rows = [(name, name, param, {}) for name, param in TABLE_SOLVERS]
     k = next(i for i, r in enumerate(rows) if r[0] == "mfceq")
-    param = rows[k][2]
-    extra = []
-    if group == "table2" and setting.map_size in SHIELD_MAP_SIZES:
-        extra.append((SHIELD_ROW, "mfceq", param, dict(SHIELD_OPTIONS)))
-    if group in ESCAPE_GROUPS:
-        extra.append((ESCAPE_ROW, "mfceq", param, dict(ESCAPE_OPTIONS)))
+    extra = [
+        (row, "mfceq", rows[k][2], dict(options))
+        for row, options, where in EXTRA_ROWS
+        if where(group, setting)
+    ]
     return rows[: k + 1] + extra + rows[k + 1 :]
 
 
@@ -1237,6 +1253,14 @@ def extra_row_notes(rows: set[str]) -> list[str]:
             "beta-50 action, so a seated agent can make way. No training is involved. Its "
             "own row beside the pure policy's (which it never replaces); the paper has no "
             "numbers for it (`-`).",
+            "",
+        ]
+    if ESCAPE_SHIELD_ROW in rows:
+        lines += [
+            f"**{LABEL[ESCAPE_SHIELD_ROW]}** (beyond the paper; issue 15): both execution "
+            "rules on the same policy: the stall escape's draws (and every other agent's "
+            "policy action) are the agents' first choices, which the CS-PIBT shield turns into "
+            "a joint action without collisions. Its own row too, no paper numbers (`-`).",
             "",
         ]
     return lines

@@ -189,41 +189,63 @@ def test_movingai_group_end_to_end_with_the_shipped_model(tmp_path):
     assert [r[:2] for r in rows] == [
         ["32x32, M=10", f"MFC-EQ (mix_lambda 0.5 -> net lam {lam:g})"],
         ["32x32, M=10", f"MFC-EQ + stall escape (mix_lambda 0.5 -> net lam {lam:g})"],
+        [
+            "32x32, M=10",
+            f"MFC-EQ + stall escape + CS-PIBT shield (mix_lambda 0.5 -> net lam {lam:g})",
+        ],
         ["32x32, M=10", "SPP (lam 0.5)"],
         ["32x32, M=10", "SWARM (w 1)"],
     ]
-    assert all(_mean_in_ci(r[2]) == 1.0 for r in rows[2:])  # the planners solve them
+    assert all(_mean_in_ci(r[2]) == 1.0 for r in rows[3:])  # the planners solve them
     mfceq = _mean_in_ci(rows[0][2])  # the target is the pure policy's
     verdict = "met" if mfceq >= pt.MOVINGAI_TARGET else "not met"
     assert f"MFC-EQ success >= 0.75: {verdict} ({mfceq:.2f}; the pure policy's row)." in md
     assert "**MFC-EQ + stall escape** (beyond the paper; issue 15)" in md
 
 
-def test_table2_adds_the_shielded_row_on_32x32_only_and_the_escape_row_everywhere():
-    escape = ("mfceq_escape", "mfceq", 0.5, {"escape": 3})
+def test_table2_adds_the_shielded_row_on_32x32_only_and_the_escape_rows_everywhere():
+    escape = [
+        ("mfceq_escape", "mfceq", 0.5, {"escape": 3}),
+        ("mfceq_escape_shield", "mfceq", 0.5, {"escape": 3, "shield": "pibt"}),
+    ]
     for M in (10, 20, 30):
         rows = pt.table_rows("table2", pt.Setting(32, 9, M))
-        assert [r[0] for r in rows] == ["mfceq", "mfceq_shield", "mfceq_escape", "spp", "swarm"]
+        assert [r[0] for r in rows] == [
+            "mfceq",
+            "mfceq_shield",
+            "mfceq_escape",
+            "mfceq_escape_shield",
+            "spp",
+            "swarm",
+        ]
         assert rows[1][1:] == ("mfceq", 0.5, {"shield": "pibt"})
-        assert rows[2] == escape
+        assert rows[2:4] == escape
         assert rows[0][3] == {}  # the pure policy's row keeps its options
     for L in (48, 64):
         rows = pt.table_rows("table2", pt.Setting(L, 9, 20))
-        assert [r[0] for r in rows] == ["mfceq", "mfceq_escape", "spp", "swarm"]
+        assert [r[0] for r in rows] == [
+            "mfceq",
+            "mfceq_escape",
+            "mfceq_escape_shield",
+            "spp",
+            "swarm",
+        ]
     for group, setting in (
         ("table3", pt.Setting(32, 9, 16)),
         ("table4", pt.Setting(32, 9, 10)),
         ("movingai", pt.MOVINGAI_SETTING),
     ):
         rows = pt.table_rows(group, setting)
-        assert [r[0] for r in rows] == ["mfceq", "mfceq_escape", "spp", "swarm"]
-        assert rows[1] == escape
+        assert [r[0] for r in rows] == ["mfceq", *(r[0] for r in escape), "spp", "swarm"]
+        assert rows[1:3] == escape
     assert pt.LABEL["mfceq_shield"] == "MFC-EQ + CS-PIBT shield"
     assert pt.LABEL["mfceq_escape"] == "MFC-EQ + stall escape"
+    assert pt.LABEL["mfceq_escape_shield"] == "MFC-EQ + stall escape + CS-PIBT shield"
     assert pt.extra_row_notes({"mfceq", "spp", "swarm"}) == []
-    notes = pt.extra_row_notes({"mfceq_shield", "mfceq_escape"})
+    notes = pt.extra_row_notes({"mfceq_shield", "mfceq_escape", "mfceq_escape_shield"})
     assert notes[0].startswith("**MFC-EQ + CS-PIBT shield**")
     assert notes[2].startswith("**MFC-EQ + stall escape**") and "`solver.escape=3`" in notes[2]
+    assert notes[4].startswith("**MFC-EQ + stall escape + CS-PIBT shield**")
 
 
 @pytest.mark.slow
@@ -244,21 +266,23 @@ def test_table2_shielded_row_end_to_end(tmp_path, monkeypatch):
     assert "**MFC-EQ + stall escape** (beyond the paper; issue 15)" in md
     head, rows = _table(md)
     assert head == ["(L, M)", "solver", *pt.OURS_HEAD, *pt.PAIRED_HEAD, *pt.PAPER_HEAD]
-    assert [r[2 + len(pt.OURS_HEAD)] for r in rows] == ["-"] * 3  # no SWARM row here
+    assert [r[2 + len(pt.OURS_HEAD)] for r in rows] == ["-"] * 4  # no SWARM row here
     assert [r[:2] for r in rows] == [
         ["(32, 10)", "MFC-EQ (lam 0.5)"],
         ["(32, 10)", "MFC-EQ + CS-PIBT shield (lam 0.5)"],
         ["(32, 10)", "MFC-EQ + stall escape (lam 0.5)"],
+        ["(32, 10)", "MFC-EQ + stall escape + CS-PIBT shield (lam 0.5)"],
     ]
     assert rows[0][-4:] == [f"{v:.2f}" for v in pt.PAPER_T2[(32, 10)]["mfceq"]]
-    assert rows[1][-4:] == rows[2][-4:] == ["-"] * 4
+    assert all(r[-4:] == ["-"] * 4 for r in rows[1:])
     records = json.loads(raw.read_text())
     assert [(r["row"], r["solver"], r.get("solver_options")) for r in records] == [
         ("mfceq", "mfceq", None),
         ("mfceq_shield", "mfceq", {"shield": "pibt"}),
         ("mfceq_escape", "mfceq", {"escape": 3}),
+        ("mfceq_escape_shield", "mfceq", {"escape": 3, "shield": "pibt"}),
     ]
-    assert len(list((tmp_path / "rc").iterdir())) == 3  # a cache file per row
+    assert len(list((tmp_path / "rc").iterdir())) == 4  # a cache file per row
     assert (out / "paper_table2.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -292,8 +316,9 @@ def test_tables_run_mfceq_with_mix_lambda_by_default(tmp_path, monkeypatch):
             mfceq_option="mix_lambda" if not flag else "preference",
         )  # fmt: skip
         lines, _ = pt.run_table("table3", args, [])
-        # the pure policy's row and the escape row (table3 has no shield row), then planners
-        assert seen[:2] == [("mfceq", option)] * 2 and all(o is None for _, o in seen[2:])
+        # the pure policy's row and the two escape rows (table3 has no shield row), then
+        # the planners
+        assert seen[:3] == [("mfceq", option)] * 3 and all(o is None for _, o in seen[3:])
         assert any(label in line for line in lines)
 
 
@@ -312,7 +337,7 @@ def test_tables_give_each_row_its_paired_mix_gap_to_swarm(tmp_path, monkeypatch)
     }
 
     def fake(name, param, td, args, option=None, extra=None, set_name=None):
-        row = "mfceq_escape" if extra == {"escape": 3} else name
+        row = "mfceq_escape" if extra and "escape" in extra else name
         rows = [{"success": float(v == v), "MIX(0.5)": v} for v in per_instance[row]]
         summary = {"success_rate": 1.0, "makespan": 50.0, "F_avg": 10.0, "runtime_s": 0.1}
         summary.update({f"MIX({x})": 30.0 for x in pt.MIX_LAMBDAS})
@@ -331,6 +356,7 @@ def test_tables_give_each_row_its_paired_mix_gap_to_swarm(tmp_path, monkeypatch)
     assert gaps == {
         "MFC-EQ": "-0.50 [-2.00, 1.00] (2)",  # (30 - 32, 34 - 33): the third is unsolved
         "MFC-EQ + stall escape": "0.00 [-1.00, 1.00] (2)",  # (31 - 32, 36 - 35)
+        "MFC-EQ + stall escape + CS-PIBT shield": "0.00 [-1.00, 1.00] (2)",  # the same
         "SPP": "6.67 [4.00, 9.00] (3)",  # (4, 7, 9)
         "SWARM": "-",
     }
