@@ -73,7 +73,11 @@ plus about 5 s per instance set for ``maif generate`` on a cold cache (27 sets, 
 The ``movingai`` group was measured apart, on the loaded machine (``nice -n 19``, 1 worker,
 training jobs on both cores) with the shipped model and 3 instances: 25 s of solving (SPP
 4.5 s per instance, SWARM 0.7 s, MFC-EQ 9 s for the batch), so about a minute for ``--quick``.
-Two workers on two free cores shorten the planner part.
+Two workers on two free cores shorten the planner part. With the escape rows (eleventh
+session; the AMD EPYC, one core, the other running other evaluations; the shipped model; cold
+instance and results caches): 759 s in all (table1 13 s, table2 198 s, table3 82 s, table4
+275 s, fig4_small 166 s, fig4_large 13 s, movingai 8 s); the two escape rows of a setting cost
+1-4 s of it.
 
 Results cache (``--results-cache DIR``, default ``benchmarks/.cache/results``, git-ignored):
 every row (one solver at one parameter value on one instance set) is written there as one JSON
