@@ -153,6 +153,20 @@ def test_finished_envs_sit_out_of_the_escape():
     assert (out["paths"][1, 0] == torch.tensor([0, 0])).all()  # it never moved
 
 
+def test_the_escape_follows_its_envs_when_the_rollout_drops_the_finished_ones():
+    # two of three instances are solved at step 1, so the rollout goes on with the third
+    # only (MAiFEnv.subset): its stall counters must go with it, and its draws (the only
+    # ones: the policy is greedy) are those of the instance rolled out alone
+    rule = StallEscape(patience=4)
+    insts = instances_from_maps("a...", "a..A", "a...")
+    out = policy_rollout(WAITER, insts[torch.tensor([0, 2, 1])], max_steps=128, escape=rule)
+    alone = policy_rollout(WAITER, insts[1:2], max_steps=128, escape=rule)
+    assert out["success"].tolist() == [True, True, True]
+    T = int(alone["makespan"][0])
+    assert out["makespan"].tolist() == [1, 1, T]
+    assert torch.equal(out["paths"][2, :, : T + 1], alone["paths"][0])
+
+
 def test_escape_with_the_shield_never_collides():
     insts = InstanceGenerator(12, 3, 6, seed=4).sample(3)
     out = policy_rollout(
