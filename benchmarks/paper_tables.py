@@ -20,13 +20,12 @@ Groups (``--groups``, comma-separated, default all):
   whether MIX(lam) is minimised by the matching preference (paper Table I).
 - ``table2``: L in {32, 48, 64} x M in {10, 20, 30}, f = 9 (the paper does not state f for
   Table II; see ``benchmarks/results/planners.md``): MFC-EQ (lam 0.5), SPP (lam 0.5),
-  SWARM (w 1.0); on the 32 x 32 settings also "MFC-EQ + CS-PIBT shield" (beyond the paper,
-  issue 15): the same policy executed through the collision shield
-  (``solver.shield=pibt``, :mod:`maif.solvers.shield`), a row of its own beside the pure
-  policy's, which it never replaces; the paper has no numbers for it. On every setting of
-  Tables II-IV and the ``movingai`` group also "MFC-EQ + stall escape" (``solver.escape=3``,
-  :mod:`maif.solvers.escape`) and "MFC-EQ + stall escape + CS-PIBT shield" (both options),
-  rows of their own in the same way.
+  SWARM (w 1.0). On every setting of Tables II-IV and the ``movingai`` group also three rows
+  beyond the paper (issue 15), the same policy through execution-time rules that need no
+  training: "MFC-EQ + CS-PIBT shield" (``solver.shield=pibt``, :mod:`maif.solvers.shield`),
+  "MFC-EQ + stall escape" (``solver.escape=3``, :mod:`maif.solvers.escape`) and both; each a
+  row of its own beside the pure policy's, which it never replaces; the paper has no numbers
+  for them.
 - ``table3``: L in {32, 48, 64} x f in {7, 9, 11}, M = 16, same solvers. Its (48, 9) set is
   the set of ``table1`` (same generator arguments, same cache entry), as in the paper, whose
   Table I row omega(0.5) equals its Table III row (48, 9).
@@ -292,36 +291,34 @@ PARAM_LABEL = {"mfceq": "lam", "spp": "lam", "swarm": "w", "jsa": "eps"}
 #: Tables II-IV: one parameter per solver (paper Sec. V-D)
 TABLE_SOLVERS = (("mfceq", 0.5), ("spp", 0.5), ("swarm", 1.0))
 COLORS = {"mfceq": "tab:red", "spp": "tab:blue", "swarm": "tab:green", "jsa": "tab:purple"}
-#: The extra row of Table II's 32 x 32 settings (issue 15, optional): the MFC-EQ policy through
-#: the CS-PIBT collision shield. Its key names the row in the records and the plot; it is
-#: never the ``mfceq`` row.
+#: The groups with the extra MFC-EQ rows (issue 15, optional: execution-time rules on the same
+#: policy), on every one of their settings. A row's key names it in the records and the plot;
+#: none is ever the ``mfceq`` row.
+EXTRA_GROUPS = ("table2", "table3", "table4", "movingai")
+#: The MFC-EQ policy through the CS-PIBT collision shield.
 SHIELD_ROW = "mfceq_shield"
 SHIELD_OPTIONS = {"shield": "pibt"}
-SHIELD_MAP_SIZES = (32,)
 LABEL[SHIELD_ROW] = "MFC-EQ + CS-PIBT shield"
 PARAM_LABEL[SHIELD_ROW] = PARAM_LABEL["mfceq"]
 COLORS[SHIELD_ROW] = "tab:orange"
-#: The other extra row (issue 15, optional): the MFC-EQ policy with the stall escape
-#: (:mod:`maif.solvers.escape`, patience 3, beta 2), on every setting of Tables II-IV and the
-#: ``movingai`` group; never the ``mfceq`` row either.
+#: The MFC-EQ policy with the stall escape (:mod:`maif.solvers.escape`, patience 3, beta 2).
 ESCAPE_ROW = "mfceq_escape"
 ESCAPE_OPTIONS = {"escape": 3}
-ESCAPE_GROUPS = ("table2", "table3", "table4", "movingai")
 LABEL[ESCAPE_ROW] = "MFC-EQ + stall escape"
 PARAM_LABEL[ESCAPE_ROW] = PARAM_LABEL["mfceq"]
 COLORS[ESCAPE_ROW] = "tab:brown"
 #: Both: the escape's draws are each escaping agent's first choice, the shield removes the
-#: collisions (every setting of :data:`ESCAPE_GROUPS`).
+#: collisions.
 ESCAPE_SHIELD_ROW = "mfceq_escape_shield"
 LABEL[ESCAPE_SHIELD_ROW] = "MFC-EQ + stall escape + CS-PIBT shield"
 PARAM_LABEL[ESCAPE_SHIELD_ROW] = PARAM_LABEL["mfceq"]
 COLORS[ESCAPE_SHIELD_ROW] = "tab:pink"
-#: The extra MFC-EQ rows in their order after the pure policy's: ``(row, solver options,
-#: where: (group, setting) -> bool)``.
+#: The extra MFC-EQ rows of :data:`EXTRA_GROUPS` in their order after the pure policy's:
+#: ``(row, solver options)``.
 EXTRA_ROWS = (
-    (SHIELD_ROW, SHIELD_OPTIONS, lambda g, s: g == "table2" and s.map_size in SHIELD_MAP_SIZES),
-    (ESCAPE_ROW, ESCAPE_OPTIONS, lambda g, s: g in ESCAPE_GROUPS),
-    (ESCAPE_SHIELD_ROW, {**ESCAPE_OPTIONS, **SHIELD_OPTIONS}, lambda g, s: g in ESCAPE_GROUPS),
+    (SHIELD_ROW, SHIELD_OPTIONS),
+    (ESCAPE_ROW, ESCAPE_OPTIONS),
+    (ESCAPE_SHIELD_ROW, {**ESCAPE_OPTIONS, **SHIELD_OPTIONS}),
 )
 
 
@@ -1200,26 +1197,21 @@ def table_rows(group: str, setting: Setting) -> list[tuple[str, str, float, dict
     """The rows of one setting of Tables II-IV and the ``movingai`` group: ``(row, solver,
     param, extra options)``.
 
-    :data:`TABLE_SOLVERS`, plus right after the pure policy's row the :data:`EXTRA_ROWS` of
-    the setting: on Table II's 32 x 32 settings the shielded MFC-EQ row (:data:`SHIELD_ROW`),
-    and in :data:`ESCAPE_GROUPS` the MFC-EQ rows with the stall escape, alone
-    (:data:`ESCAPE_ROW`) and with the shield (:data:`ESCAPE_SHIELD_ROW`).
+    :data:`TABLE_SOLVERS`, plus in :data:`EXTRA_GROUPS`, right after the pure policy's row,
+    the :data:`EXTRA_ROWS`: the MFC-EQ policy with the shield (:data:`SHIELD_ROW`), with the
+    stall escape (:data:`ESCAPE_ROW`) and with both (:data:`ESCAPE_SHIELD_ROW`).
 
     Example:
-        >>> [r[0] for r in table_rows("table2", Setting(32, 9, 20))][:4]
-        ['mfceq', 'mfceq_shield', 'mfceq_escape', 'mfceq_escape_shield']
         >>> [r[0] for r in table_rows("table3", Setting(48, 9, 16))]
-        ['mfceq', 'mfceq_escape', 'mfceq_escape_shield', 'spp', 'swarm']
-        >>> table_rows("table2", Setting(48, 9, 20))[1]
+        ['mfceq', 'mfceq_shield', 'mfceq_escape', 'mfceq_escape_shield', 'spp', 'swarm']
+        >>> table_rows("table2", Setting(48, 9, 20))[2]
         ('mfceq_escape', 'mfceq', 0.5, {'escape': 3})
     """
     rows = [(name, name, param, {}) for name, param in TABLE_SOLVERS]
+    if group not in EXTRA_GROUPS:
+        return rows
     k = next(i for i, r in enumerate(rows) if r[0] == "mfceq")
-    extra = [
-        (row, "mfceq", rows[k][2], dict(options))
-        for row, options, where in EXTRA_ROWS
-        if where(group, setting)
-    ]
+    extra = [(row, "mfceq", rows[k][2], dict(options)) for row, options in EXTRA_ROWS]
     return rows[: k + 1] + extra + rows[k + 1 :]
 
 
@@ -1240,9 +1232,7 @@ def extra_row_notes(rows: set[str]) -> list[str]:
             "execution-time collision shield (`solver.shield=pibt`, `maif.solvers.shield`, "
             "after Veerapaneni et al. 2024): each step PIBT turns the agents' ranked actions "
             "(the policy's own action first) into a joint action without collisions. No "
-            "training is involved. It is reported on the "
-            + " / ".join(f"{L} x {L}" for L in SHIELD_MAP_SIZES)
-            + " settings only, as its own row beside the pure policy's row (which it never "
+            "training is involved. Its own row beside the pure policy's row (which it never "
             "replaces); the paper has no numbers for it (`-`).",
             "",
         ]

@@ -188,6 +188,7 @@ def test_movingai_group_end_to_end_with_the_shipped_model(tmp_path):
     lam = make_solver("mfceq", mix_lambda=0.5).preference
     assert [r[:2] for r in rows] == [
         ["32x32, M=10", f"MFC-EQ (mix_lambda 0.5 -> net lam {lam:g})"],
+        ["32x32, M=10", f"MFC-EQ + CS-PIBT shield (mix_lambda 0.5 -> net lam {lam:g})"],
         ["32x32, M=10", f"MFC-EQ + stall escape (mix_lambda 0.5 -> net lam {lam:g})"],
         [
             "32x32, M=10",
@@ -196,48 +197,34 @@ def test_movingai_group_end_to_end_with_the_shipped_model(tmp_path):
         ["32x32, M=10", "SPP (lam 0.5)"],
         ["32x32, M=10", "SWARM (w 1)"],
     ]
-    assert all(_mean_in_ci(r[2]) == 1.0 for r in rows[3:])  # the planners solve them
+    assert all(_mean_in_ci(r[2]) == 1.0 for r in rows[4:])  # the planners solve them
     mfceq = _mean_in_ci(rows[0][2])  # the target is the pure policy's
     verdict = "met" if mfceq >= pt.MOVINGAI_TARGET else "not met"
     assert f"MFC-EQ success >= 0.75: {verdict} ({mfceq:.2f}; the pure policy's row)." in md
     assert "**MFC-EQ + stall escape** (beyond the paper; issue 15)" in md
 
 
-def test_table2_adds_the_shielded_row_on_32x32_only_and_the_escape_rows_everywhere():
-    escape = [
+def test_tables_add_the_shield_and_escape_rows_on_every_setting():
+    extra = [
+        ("mfceq_shield", "mfceq", 0.5, {"shield": "pibt"}),
         ("mfceq_escape", "mfceq", 0.5, {"escape": 3}),
         ("mfceq_escape_shield", "mfceq", 0.5, {"escape": 3, "shield": "pibt"}),
     ]
-    for M in (10, 20, 30):
-        rows = pt.table_rows("table2", pt.Setting(32, 9, M))
-        assert [r[0] for r in rows] == [
-            "mfceq",
-            "mfceq_shield",
-            "mfceq_escape",
-            "mfceq_escape_shield",
-            "spp",
-            "swarm",
-        ]
-        assert rows[1][1:] == ("mfceq", 0.5, {"shield": "pibt"})
-        assert rows[2:4] == escape
-        assert rows[0][3] == {}  # the pure policy's row keeps its options
-    for L in (48, 64):
-        rows = pt.table_rows("table2", pt.Setting(L, 9, 20))
-        assert [r[0] for r in rows] == [
-            "mfceq",
-            "mfceq_escape",
-            "mfceq_escape_shield",
-            "spp",
-            "swarm",
-        ]
     for group, setting in (
+        *(("table2", pt.Setting(L, 9, M)) for L in (32, 48, 64) for M in (10, 20, 30)),
         ("table3", pt.Setting(32, 9, 16)),
-        ("table4", pt.Setting(32, 9, 10)),
+        ("table4", pt.Setting(32, 9, 10, dynamic=True, switch_step=30)),
         ("movingai", pt.MOVINGAI_SETTING),
     ):
         rows = pt.table_rows(group, setting)
-        assert [r[0] for r in rows] == ["mfceq", *(r[0] for r in escape), "spp", "swarm"]
-        assert rows[1:3] == escape
+        assert [r[0] for r in rows] == ["mfceq", *(r[0] for r in extra), "spp", "swarm"]
+        assert rows[1:4] == extra
+        assert rows[0] == ("mfceq", "mfceq", 0.5, {})  # the pure policy's row keeps its options
+    assert [r[0] for r in pt.table_rows("table1", pt.Setting(48, 9, 16))] == [
+        "mfceq",
+        "spp",
+        "swarm",
+    ]
     assert pt.LABEL["mfceq_shield"] == "MFC-EQ + CS-PIBT shield"
     assert pt.LABEL["mfceq_escape"] == "MFC-EQ + stall escape"
     assert pt.LABEL["mfceq_escape_shield"] == "MFC-EQ + stall escape + CS-PIBT shield"
@@ -316,9 +303,8 @@ def test_tables_run_mfceq_with_mix_lambda_by_default(tmp_path, monkeypatch):
             mfceq_option="mix_lambda" if not flag else "preference",
         )  # fmt: skip
         lines, _ = pt.run_table("table3", args, [])
-        # the pure policy's row and the two escape rows (table3 has no shield row), then
-        # the planners
-        assert seen[:3] == [("mfceq", option)] * 3 and all(o is None for _, o in seen[3:])
+        # the pure policy's row and the three extra rows, then the planners
+        assert seen[:4] == [("mfceq", option)] * 4 and all(o is None for _, o in seen[4:])
         assert any(label in line for line in lines)
 
 
@@ -331,13 +317,15 @@ def test_tables_give_each_row_its_paired_mix_gap_to_swarm(tmp_path, monkeypatch)
     nan = float("nan")
     per_instance = {  # MIX(0.5) per instance; nan = unsolved
         "mfceq": [30.0, 34.0, nan],
+        "mfceq_shield": [nan, 32.0, 34.0],
         "mfceq_escape": [31.0, nan, 36.0],
         "spp": [36.0, 40.0, 44.0],
         "swarm": [32.0, 33.0, 35.0],
     }
 
     def fake(name, param, td, args, option=None, extra=None, set_name=None):
-        row = "mfceq_escape" if extra and "escape" in extra else name
+        row = {None: name, "pibt": "mfceq_shield"}[(extra or {}).get("shield")]
+        row = "mfceq_escape" if extra and "escape" in extra else row
         rows = [{"success": float(v == v), "MIX(0.5)": v} for v in per_instance[row]]
         summary = {"success_rate": 1.0, "makespan": 50.0, "F_avg": 10.0, "runtime_s": 0.1}
         summary.update({f"MIX({x})": 30.0 for x in pt.MIX_LAMBDAS})
@@ -355,6 +343,7 @@ def test_tables_give_each_row_its_paired_mix_gap_to_swarm(tmp_path, monkeypatch)
     gaps = {r[1].split(" (")[0]: r[col] for r in rows}
     assert gaps == {
         "MFC-EQ": "-0.50 [-2.00, 1.00] (2)",  # (30 - 32, 34 - 33): the third is unsolved
+        "MFC-EQ + CS-PIBT shield": "-1.00 [-1.00, -1.00] (2)",  # (32 - 33, 34 - 35)
         "MFC-EQ + stall escape": "0.00 [-1.00, 1.00] (2)",  # (31 - 32, 36 - 35)
         "MFC-EQ + stall escape + CS-PIBT shield": "0.00 [-1.00, 1.00] (2)",  # the same
         "SPP": "6.67 [4.00, 9.00] (3)",  # (4, 7, 9)
