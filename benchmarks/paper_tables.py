@@ -76,7 +76,7 @@ Two workers on two free cores shorten the planner part. With the escape rows (el
 session; the AMD EPYC, one core, the other running other evaluations; the shipped model; cold
 instance and results caches): 759 s in all (table1 13 s, table2 198 s, table3 82 s, table4
 275 s, fig4_small 166 s, fig4_large 13 s, movingai 8 s); the two escape rows of a setting cost
-1-4 s of it.
+1-4 s of it (measured before the shield row went onto every setting: 23 more such rows).
 
 Results cache (``--results-cache DIR``, default ``benchmarks/.cache/results``, git-ignored):
 every row (one solver at one parameter value on one instance set) is written there as one JSON
