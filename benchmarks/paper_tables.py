@@ -295,24 +295,12 @@ COLORS = {"mfceq": "tab:red", "spp": "tab:blue", "swarm": "tab:green", "jsa": "t
 #: policy), on every one of their settings. A row's key names it in the records and the plot;
 #: none is ever the ``mfceq`` row.
 EXTRA_GROUPS = ("table2", "table3", "table4", "movingai")
-#: The MFC-EQ policy through the CS-PIBT collision shield.
-SHIELD_ROW = "mfceq_shield"
+#: The MFC-EQ policy through the CS-PIBT collision shield; with the stall escape
+#: (:mod:`maif.solvers.escape`, patience 3, beta 2); with both (the escape's draws are each
+#: escaping agent's first choice, the shield removes the collisions).
+SHIELD_ROW, ESCAPE_ROW, ESCAPE_SHIELD_ROW = "mfceq_shield", "mfceq_escape", "mfceq_escape_shield"
 SHIELD_OPTIONS = {"shield": "pibt"}
-LABEL[SHIELD_ROW] = "MFC-EQ + CS-PIBT shield"
-PARAM_LABEL[SHIELD_ROW] = PARAM_LABEL["mfceq"]
-COLORS[SHIELD_ROW] = "tab:orange"
-#: The MFC-EQ policy with the stall escape (:mod:`maif.solvers.escape`, patience 3, beta 2).
-ESCAPE_ROW = "mfceq_escape"
 ESCAPE_OPTIONS = {"escape": 3}
-LABEL[ESCAPE_ROW] = "MFC-EQ + stall escape"
-PARAM_LABEL[ESCAPE_ROW] = PARAM_LABEL["mfceq"]
-COLORS[ESCAPE_ROW] = "tab:brown"
-#: Both: the escape's draws are each escaping agent's first choice, the shield removes the
-#: collisions.
-ESCAPE_SHIELD_ROW = "mfceq_escape_shield"
-LABEL[ESCAPE_SHIELD_ROW] = "MFC-EQ + stall escape + CS-PIBT shield"
-PARAM_LABEL[ESCAPE_SHIELD_ROW] = PARAM_LABEL["mfceq"]
-COLORS[ESCAPE_SHIELD_ROW] = "tab:pink"
 #: The extra MFC-EQ rows of :data:`EXTRA_GROUPS` in their order after the pure policy's:
 #: ``(row, solver options)``.
 EXTRA_ROWS = (
@@ -320,6 +308,12 @@ EXTRA_ROWS = (
     (ESCAPE_ROW, ESCAPE_OPTIONS),
     (ESCAPE_SHIELD_ROW, {**ESCAPE_OPTIONS, **SHIELD_OPTIONS}),
 )
+for _row, _label, _color in (
+    (SHIELD_ROW, "MFC-EQ + CS-PIBT shield", "tab:orange"),
+    (ESCAPE_ROW, "MFC-EQ + stall escape", "tab:brown"),
+    (ESCAPE_SHIELD_ROW, "MFC-EQ + stall escape + CS-PIBT shield", "tab:pink"),
+):
+    LABEL[_row], PARAM_LABEL[_row], COLORS[_row] = _label, PARAM_LABEL["mfceq"], _color
 
 
 def _steps(lo: float, hi: float, step: float) -> tuple[float, ...]:
@@ -1260,6 +1254,21 @@ def extra_row_notes(rows: set[str]) -> list[str]:
     return lines
 
 
+def run_rows(
+    group: str, setting: Setting, td, set_name: str, args, records: list[dict], fields: dict
+) -> list[tuple[str, dict, str]]:
+    """Evaluate every row of :func:`table_rows` on one set: ``(row, result, label)`` each, and
+    each result appended to ``records`` with the group, ``fields`` (the record's setting and
+    key) and the row key."""
+    out = []
+    for row, name, param, extra in table_rows(group, setting):
+        option = args.mfceq_option if name == "mfceq" else None
+        r = evaluate(name, param, td, args, option=option, extra=extra or None, set_name=set_name)
+        records.append({"group": group, **fields, "row": row, **r})
+        out.append((row, r, f"{LABEL[row]} ({row_param(r, PARAM_LABEL[row])})"))
+    return out
+
+
 def run_table(group: str, args, records: list[dict]) -> tuple[list[str], dict]:
     title, key_name, items, paper = table_settings(group)
     rows, points, setting_rows = [], [], []
@@ -1267,20 +1276,15 @@ def run_table(group: str, args, records: list[dict]) -> tuple[list[str], dict]:
     for key, setting in items:
         td = instance_set(setting, args.num, args.seed, args.cache)
         set_name = setting.cache_name(args.num, args.seed)
-        for row, name, param, extra in table_rows(group, setting):
-            option = args.mfceq_option if name == "mfceq" else None
-            r = evaluate(
-                name, param, td, args, option=option, extra=extra or None, set_name=set_name
-            )
-            records.append(
-                {"group": group, "setting": asdict(setting), "key": str(key), "row": row, **r}
-            )
+        fields = {"setting": asdict(setting), "key": str(key)}
+        done = run_rows(group, setting, td, set_name, args, records, fields)
+        for row, r, label in done:
             p = paper[key].get(row)  # the extra rows have no paper numbers
             seen.add(row)
             rows.append(
                 [
                     str(key),
-                    f"{LABEL[row]} ({row_param(r, PARAM_LABEL[row])})",
+                    label,
                     *ours_cells(r["summary"]),
                     "-",  # the paired gap to SWARM, once the setting's SWARM row is known
                     *(fmt(v) for v in (p or (None,) * len(PAPER_HEAD))),
@@ -1416,13 +1420,9 @@ def run_movingai(args, records: list[dict]) -> tuple[list[str], dict]:
     F0 = sum(float(formation_deviation(td["starts"][i], td["goals"][i])) for i in range(n)) / n
     key = f"{H}x{W}, M={M}"
     rows, points, summaries = [], [], {}
-    for row, name, param, extra in table_rows("movingai", MOVINGAI_SETTING):
-        option = args.mfceq_option if name == "mfceq" else None  # as in Tables II-IV
-        r = evaluate(name, param, td, args, option=option, extra=extra or None, set_name=set_name)
-        records.append({"group": "movingai", "key": key, "row": row, **r})
-        rows.append(
-            [key, f"{LABEL[row]} ({row_param(r, PARAM_LABEL[row])})", *ours_cells(r["summary"])]
-        )
+    done = run_rows("movingai", MOVINGAI_SETTING, td, set_name, args, records, {"key": key})
+    for row, r, label in done:  # as in Tables II-IV
+        rows.append([key, label, *ours_cells(r["summary"])])
         points.append((key, row, r["summary"], None))
         summaries[row] = r["summary"]
     mfceq = summaries["mfceq"]

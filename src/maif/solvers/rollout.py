@@ -178,7 +178,7 @@ def _rollout(
                 td.set("_step", ~sitting[:, None].to(td.device))
             td = _act(policy, td, sitting)
             if escape is not None:
-                _escape_step(td, escape, still, sitting)
+                _escape_step(td, escape, positions[-1][alive], still, sitting)
             if shield_grid is not None:
                 _shield_step(td, shield_grid, priorities)
             td = env.step(td)
@@ -235,16 +235,16 @@ def _act(policy, td, finished: torch.Tensor):
     return td
 
 
-def _escape_step(td, escape: StallEscape, still: torch.Tensor, sitting: torch.Tensor) -> None:
-    """Replace the one-hot actions in ``td`` of the agents of a stall (``escape.escaping``;
-    never those of a finished env) by draws at the escape's inverse temperature."""
-    hot = escape.escaping(
-        td.get(("agents", "position")).cpu(), td.get(("agents", "goal")).cpu(), still
-    )
-    hot &= ~sitting[:, None]
+def _escape_step(
+    td, escape: StallEscape, here: torch.Tensor, still: torch.Tensor, sitting: torch.Tensor
+) -> None:
+    """Replace the one-hot actions in ``td`` of the agents of a stall (``escape.escaping`` at
+    the agents' cells ``here``, on the CPU; never those of a finished env) by draws at the
+    escape's inverse temperature."""
+    hot = escape.escaping(here, td.get(("agents", "goal")).cpu(), still) & ~sitting[:, None]
     if bool(hot.any()):
         action = td.get(ACTION_KEY)
-        scores = td.get(SCALAR_VALUE_KEY).detach().cpu()
+        scores = td.get(SCALAR_VALUE_KEY).cpu()  # escape.actions detaches
         td.set(ACTION_KEY, escape.actions(action.cpu(), scores, hot).to(action.device))
 
 
