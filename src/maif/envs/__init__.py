@@ -15,6 +15,7 @@ from maif.envs.transforms import (
     PreferenceTransform,
     ProgressBonus,
     ShortestPathShaping,
+    StillCounter,
     find_shaping,
     preference_low,
 )
@@ -28,6 +29,7 @@ __all__ = [
     "PreferenceTransform",
     "ProgressBonus",
     "ShortestPathShaping",
+    "StillCounter",
     "direction_maps",
     "distance_maps",
     "find_shaping",

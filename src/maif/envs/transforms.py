@@ -1,7 +1,10 @@
-"""TorchRL transforms for MAiF: the preference ``omega = (lam, 1 - lam)`` and path shaping.
+"""TorchRL transforms for MAiF: the preference ``omega = (lam, 1 - lam)``, path shaping and the
+agents' stall counters.
 
 :class:`ShortestPathShaping` is the exact potential-based shaping of DESIGN §1;
-:class:`ProgressBonus` is the older undiscounted bonus that trained the shipped model.
+:class:`ProgressBonus` is the older undiscounted bonus that trained the shipped model;
+:class:`StillCounter` counts the steps each agent has stayed in its cell (for the stall escape
+as a behaviour policy, :class:`maif.modules.EscapeExploration`).
 
 Example:
     >>> from torchrl.envs import TransformedEnv
@@ -20,7 +23,7 @@ import operator
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.data import Bounded, Composite
+from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import Transform
 
 from maif.envs.dynamics import ACTION_DELTAS
@@ -29,6 +32,7 @@ __all__ = [
     "PreferenceTransform",
     "ProgressBonus",
     "ShortestPathShaping",
+    "StillCounter",
     "find_shaping",
     "preference_low",
 ]
@@ -383,3 +387,79 @@ class ProgressBonus(Transform):
         reward[..., self.objective] += self.kappa * progress.to(reward.dtype)
         next_tensordict.set(self.out_keys[0], reward)
         return next_tensordict
+
+
+class StillCounter(Transform):
+    """Writes ``("agents", "still")`` ``[*B, M, 1]`` int64: the steps each agent has stayed in its
+    cell.
+
+    0 at reset (a partial reset, ``"_reset"``, zeroes only the envs it resets); after a step,
+    the count goes up by one where the agent's ``("agents", "position")`` is unchanged
+    (waiting, blocked by an obstacle or the map edge, or sent back by a collision) and back to
+    0 where it moved. The same count :func:`maif.solvers.rollout.policy_rollout` keeps for the
+    execution-time stall escape, written where a collector's behaviour policy can read it
+    (:class:`maif.modules.EscapeExploration`). It never changes the dynamics, the rewards or
+    any other key.
+
+    Keyword Args:
+        position_key: the agents' cells ``[*B, M, 2]`` (``MAiFEnv`` writes them).
+        out_key: where the count is written.
+
+    Example:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from maif.envs import MAiFEnv, instances_from_maps, parse_actions
+        >>> grid = "a#.\\n..A"  # agent a at (0, 0), its goal A at (1, 2)
+        >>> env = TransformedEnv(MAiFEnv(instances=instances_from_maps(grid), batch_size=[1]),
+        ...     StillCounter())
+        >>> td = env.reset()
+        >>> counts = []
+        >>> for move in "RWD":  # blocked by '#', waits, moves down
+        ...     td["agents", "action"] = parse_actions(move)
+        ...     td = env.step(td)["next"]
+        ...     counts.append(td["agents", "still"].item())
+        >>> counts
+        [1, 2, 0]
+    """
+
+    def __init__(
+        self,
+        *,
+        position_key=("agents", "position"),
+        out_key=("agents", "still"),
+    ) -> None:
+        super().__init__(in_keys=[position_key], out_keys=[out_key])
+
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
+        key = self.out_keys[0]
+        position = tensordict_reset.get(self.in_keys[0])
+        new = torch.zeros((*position.shape[:-1], 1), dtype=torch.int64, device=position.device)
+        mask = tensordict.get("_reset", None) if tensordict is not None else None
+        old = tensordict.get(key, None) if tensordict is not None else None
+        if mask is not None and old is not None:
+            keep = ~mask.reshape(*mask.shape[: len(tensordict.batch_size)], 1, 1)
+            new = torch.where(keep, old, new)
+        tensordict_reset.set(key, new)
+        return tensordict_reset
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase):
+        position_key, key = self.in_keys[0], self.out_keys[0]
+        before = tensordict.get(position_key, None)
+        count = tensordict.get(key, None)
+        if before is None or count is None:
+            raise KeyError(
+                f"StillCounter needs {position_key!r} and {key!r} in the step's input (keep "
+                "them when selecting keys; the count is written at reset)"
+            )
+        after = next_tensordict.get(position_key)
+        stayed = (after == before).all(-1, keepdim=True)
+        next_tensordict.set(key, torch.where(stayed, count + 1, torch.zeros_like(count)))
+        return next_tensordict
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        position = observation_spec[self.in_keys[0]]
+        observation_spec[self.out_keys[0]] = Unbounded(
+            (*position.shape[:-1], 1), dtype=torch.int64, device=position.device
+        )
+        return observation_spec

@@ -5,6 +5,7 @@ from __future__ import annotations
 from maif.modules.policies import (
     BoltzmannExploration,
     EpsilonGreedy,
+    EscapeExploration,
     GreedyAction,
     Scalarize,
     YieldExploration,
@@ -30,6 +31,7 @@ from maif.modules.qnet import (
 __all__ = [
     "BoltzmannExploration",
     "EpsilonGreedy",
+    "EscapeExploration",
     "GreedyAction",
     "MFQNetwork",
     "MFQStateEncoder",

@@ -9,6 +9,7 @@ __all__ = [
     "ACTION_VALUE_KEY",
     "CHOSEN_VALUE_KEY",
     "GOAL_DISTANCE_KEY",
+    "GOAL_KEY",
     "MEAN_ACTION_KEY",
     "OBSERVATION_KEY",
     "POSITION_KEY",
@@ -16,6 +17,7 @@ __all__ = [
     "RELATIVE_POSITION_KEY",
     "SCALAR_VALUE_KEY",
     "STATE_KEY",
+    "STILL_KEY",
 ]
 
 OBSERVATION_KEY: NestedKey = ("agents", "observation")
@@ -26,6 +28,9 @@ PREFERENCE_KEY: NestedKey = "preference"
 #: env state for evaluation and behaviour policies, never a network input
 POSITION_KEY: NestedKey = ("agents", "position")
 GOAL_DISTANCE_KEY: NestedKey = ("agents", "goal_distance")
+GOAL_KEY: NestedKey = ("agents", "goal")
+#: steps each agent has stayed in its cell (maif.envs.StillCounter)
+STILL_KEY: NestedKey = ("agents", "still")
 #: written by the modules
 STATE_KEY: NestedKey = ("agents", "state_embedding")
 ACTION_VALUE_KEY: NestedKey = ("agents", "action_value")

@@ -3,7 +3,7 @@
 A policy is a :class:`~tensordict.nn.TensorDictSequential`::
 
     value network -> Scalarize (omega^T Q) -> GreedyAction -> [BoltzmannExploration | EpsilonGreedy]
-        [-> YieldExploration]
+        [-> YieldExploration] [-> EscapeExploration]
 
 that reads ``MAiFEnv`` keys and writes ``("agents", "action")`` one-hot ``[B, M, A]`` int64 (or,
 with ``action_space="categorical"``, the index ``[B, M]`` int64 that
@@ -29,12 +29,15 @@ from maif.modules.keys import (
     ACTION_VALUE_KEY,
     CHOSEN_VALUE_KEY,
     GOAL_DISTANCE_KEY,
+    GOAL_KEY,
     OBSERVATION_KEY,
     POSITION_KEY,
     PREFERENCE_KEY,
     SCALAR_VALUE_KEY,
+    STILL_KEY,
 )
 from maif.objectives.schedules import ScheduledParameter, make_schedule
+from maif.solvers.escape import StallEscape
 
 ActionSpace = Literal["one-hot", "categorical"]
 
@@ -45,6 +48,7 @@ __all__ = [
     "BoltzmannExploration",
     "EpsilonGreedy",
     "YieldExploration",
+    "EscapeExploration",
     "exploration_module",
     "make_mfq_policy",
 ]
@@ -423,6 +427,89 @@ class YieldExploration(TensorDictModuleBase):
         return tensordict
 
 
+class EscapeExploration(TensorDictModuleBase):
+    """The stall escape (:class:`maif.solvers.escape.StallEscape`) as a behaviour policy.
+
+    The execution-time escape lifts the 30-agent success of a trained policy sharply, but the
+    pure policy never sees it work. This module makes the collectors act as the escape does:
+    every agent off its goal that has not moved for ``patience`` steps, and every agent on its
+    goal 4-adjacent to one, draws its action from ``softmax(beta * omega^T Q)`` (the
+    ``Scalarize`` output) instead of the exploration's action. Unlike
+    :class:`YieldExploration` (a random step aside next to *any* agent off its goal), it
+    acts only in a real stall, and the moves it draws are the network's own ranking. It reads
+    ``("agents", "still")``, which :class:`maif.envs.StillCounter` writes (the trainer adds the
+    transform with ``exploration.escape``), and the env's positions and goals; it changes only
+    the collected data, not the Q-learning target, and acts only when the exploration type is
+    ``RANDOM`` or unset.
+
+    Args:
+        escape: the rule (its patience and beta).
+
+    Keyword Args:
+        action_key, scores_key: the action to overwrite and ``omega^T Q`` ``[B, M, A]``.
+        position_key, goal_key, still_key: ``[B, M, 2]`` cells and goals, ``[B, M, 1]`` counts.
+        action_space: ``"one-hot"`` or ``"categorical"`` (as :class:`GreedyAction`).
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict({"agents": TensorDict({
+        ...     "action": torch.nn.functional.one_hot(torch.full((1, 3), 4), 5),  # all wait
+        ...     "scalar_action_value": torch.tensor([[[0.0, 0.0, 0.0, 9.0, 0.0]] * 3]),
+        ...     "position": torch.tensor([[[0, 0], [0, 1], [5, 5]]]),
+        ...     "goal": torch.tensor([[[0, 2], [0, 1], [5, 5]]]),
+        ...     "still": torch.tensor([[[3], [9], [9]]])}, [1, 3])}, [1])
+        >>> rule = EscapeExploration(StallEscape(patience=3, beta=10.0))
+        >>> rule(td)["agents", "action"].argmax(-1).tolist()  # 0 stuck, 1 its seated neighbour
+        [[3, 3, 4]]
+    """
+
+    def __init__(
+        self,
+        escape: StallEscape,
+        *,
+        action_key: NestedKey = ACTION_KEY,
+        scores_key: NestedKey = SCALAR_VALUE_KEY,
+        position_key: NestedKey = POSITION_KEY,
+        goal_key: NestedKey = GOAL_KEY,
+        still_key: NestedKey = STILL_KEY,
+        action_space: ActionSpace = "one-hot",
+    ) -> None:
+        super().__init__()
+        if not isinstance(escape, StallEscape):
+            raise TypeError(
+                f"escape must be a maif.solvers.escape.StallEscape, got {type(escape).__name__}"
+            )
+        _check_action_space(action_space)
+        self.escape = escape
+        self.action_space = action_space
+        self.in_keys = [action_key, scores_key, position_key, goal_key, still_key]
+        self.out_keys = [action_key]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if not _explores():
+            return tensordict
+        action_key, scores_key, position_key, goal_key, still_key = self.in_keys
+        still = tensordict.get(still_key, None)
+        if still is None:
+            raise KeyError(
+                f"EscapeExploration needs {still_key!r}: add maif.envs.StillCounter to the env "
+                "(the trainer does with exploration.escape)"
+            )
+        position = tensordict.get(position_key)
+        hot = self.escape.escaping(position, tensordict.get(goal_key), still.squeeze(-1))
+        if not bool(hot.any()):
+            return tensordict
+        action = tensordict.get(action_key)
+        scores = tensordict.get(scores_key)
+        if self.action_space == "categorical":
+            one_hot = torch.nn.functional.one_hot(action, scores.shape[-1])
+            out = self.escape.actions(one_hot, scores, hot).argmax(-1).to(action.dtype)
+        else:
+            out = self.escape.actions(action, scores, hot)
+        tensordict.set(self.out_keys[0], out)
+        return tensordict
+
+
 def exploration_module(policy: TensorDictModuleBase) -> _Annealed | None:
     """The annealed exploration module of a :func:`make_mfq_policy` policy (``None``: greedy).
 
@@ -450,6 +537,7 @@ def make_mfq_policy(
     eps_end: float | None = None,
     guide: float = 0.0,
     yield_prob: float = 0.0,
+    escape: StallEscape | None = None,
     annealing_num_steps: int = 1000,
     action_value_key: NestedKey = ACTION_VALUE_KEY,
     preference_key: NestedKey = PREFERENCE_KEY,
@@ -468,6 +556,9 @@ def make_mfq_policy(
         guide: share of epsilon-greedy's random actions that follow the shortest-path channels.
         yield_prob: when > 0 (and not greedy), a :class:`YieldExploration` after the
             exploration: finished agents next to a stuck agent step aside with this probability.
+        escape: when given (and not greedy), an :class:`EscapeExploration` last: the agents of
+            a stall draw from ``softmax(escape.beta * omega^T Q)`` (the env needs
+            :class:`maif.envs.StillCounter`).
         annealing_num_steps: steps of either schedule; :func:`exploration_module`'s
             ``step(n)`` advances it.
         action_value_key, preference_key, action_key: keys.
@@ -514,4 +605,6 @@ def make_mfq_policy(
         modules.append(
             YieldExploration(yield_prob, action_key=action_key, action_space=action_space)
         )
+    if escape is not None and exploration != "greedy":
+        modules.append(EscapeExploration(escape, action_key=action_key, action_space=action_space))
     return TensorDictSequential(*modules)

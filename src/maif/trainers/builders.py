@@ -38,6 +38,7 @@ from maif.envs import (
     PreferenceTransform,
     ProgressBonus,
     ShortestPathShaping,
+    StillCounter,
 )
 from maif.envs.mixture import component_seed
 from maif.modules import (
@@ -52,6 +53,7 @@ from maif.modules import (
     set_precision,
 )
 from maif.objectives import EnvelopeMeanFieldLoss, HomotopySchedule, NStepReturns
+from maif.solvers.escape import make_escape
 from maif.trainers.config import (
     BufferConfig,
     CollectorConfig,
@@ -182,6 +184,7 @@ def make_env(
     frame_scale: int = 1,
     dynamic: float = 0.0,
     switch_step: int = 30,
+    still: bool = False,
 ) -> EnvBase:
     """A sampled-mode ``MAiFEnv`` with a ``PreferenceTransform`` (module level: picklable).
 
@@ -198,6 +201,8 @@ def make_env(
         layout, dynamic, switch_step: the rest of the level (:func:`make_generator`): its
             instance layout (or layouts), share of dynamic formations and their switch step.
             The env's map is the level's largest; every batch mixes the level's components.
+        still: add a :class:`~maif.envs.StillCounter` (the stall escape's behaviour policy,
+            ``exploration.escape``, reads its counts).
     """
     prefer_workqueue_threads()
     gen = make_generator(
@@ -214,6 +219,8 @@ def make_env(
     out = TransformedEnv(base, pref)
     if env.shaping > 0:
         out.append_transform(make_shaping(env, gamma))
+    if still:
+        out.append_transform(StillCounter())
     return out
 
 
@@ -315,6 +322,7 @@ def make_policy(value_network, exploration: ExplorationConfig):
         eps_end=exploration.eps_end,
         guide=exploration.guide,
         yield_prob=exploration.yield_prob,
+        escape=make_escape(exploration.escape, exploration.escape_beta, "exploration.escape"),
         annealing_num_steps=exploration.annealing_frames,
     )
 
@@ -411,6 +419,7 @@ def make_collector(
     start_frames: int = 0,
     dynamic: float = 0.0,
     switch_step: int = 30,
+    still: bool = False,
 ):
     """A torchrl collector over ``num_collectors`` workers (``backend`` local or ray).
 
@@ -418,7 +427,8 @@ def make_collector(
     the level (``map_size``, ``num_agents``, ``layout``, ``dynamic``, ``switch_step``: the
     fields of :class:`~maif.trainers.config.LevelConfig`) to :func:`make_generator`.
     ``start_frames`` (the trainer's frames so far) places every worker's preference curriculum
-    (:func:`make_preference`).
+    (:func:`make_preference`). ``still`` adds the stall counters the stall escape's behaviour
+    policy reads (:func:`make_env`).
 
     The envs, the policy's forward and the collected batches stay on the CPU (the numba env
     backend; 64 envs' observations per call). A policy whose parameters live elsewhere (a learner
@@ -442,6 +452,7 @@ def make_collector(
             layout=layout,
             dynamic=dynamic,
             switch_step=switch_step,
+            still=still,
         )
         for i in range(n)
     ]

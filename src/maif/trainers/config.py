@@ -256,6 +256,11 @@ class ExplorationConfig:
     eps_end: float = 0.02  # epsilon-greedy end
     guide: float = 0.0  # share of epsilon's random actions that follow the shortest path
     yield_prob: float = 0.0  # finished agents next to a stuck agent step aside (YieldExploration)
+    # the stall escape in the behaviour policy (EscapeExploration): the agents of a stall (off
+    # the goal and still for `escape` steps, and their seated neighbours) draw from
+    # softmax(escape_beta * omega^T Q); null = off
+    escape: int | None = None
+    escape_beta: float = 2.0
     annealing_frames: int = 200_000  # frames over which beta / epsilon anneal
 
 

@@ -223,6 +223,7 @@ class MFCEQTrainer:
             start_frames=self.frames,  # the preference curriculum continues from here
             dynamic=level.dynamic,
             switch_step=level.switch_step,
+            still=self.cfg.exploration.escape is not None,
         )
 
     def _sync_weights(self, collector) -> None:
