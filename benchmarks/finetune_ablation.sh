@@ -9,7 +9,9 @@
 #   git show c80b755:src/maif/checkpoints/mfceq.pt > runs/mfceq_v1.pt; INIT=runs/mfceq_v1.pt
 # VAL_SET: maif generate map_size=32 formation_size=9 agents=10 num=32 seed=202 out=VAL_SET
 # DEMO_SET: maif demonstrate instances=<32x32/10 set> out=DEMO_SET experiment=default copies=once
-#           solvers="swarm(w=1.0),spp(lam=0.5)"
+#           solvers="swarm(w=1.0),spp(lam=0.5)" (read by the demos arms only)
+# The yield and escape arms (twelfth session): the two behaviour-policy levers for stalls,
+# exploration.yield_prob=0.1 and the stall escape exploration.escape=3 (EscapeExploration).
 set -euo pipefail
 out=${1:?OUT_DIR}; val=${2:?VAL_SET}; demos=${3:?DEMO_SET}; shift 3
 core=${CORE:-0}
@@ -25,8 +27,10 @@ declare -A ARMS=(
   [nstep3]="loss.n_step=3"
   [prefcurr]="env.preference_low=0.8 env.preference_widen_frames=122880"
   [boltz_demos]="exploration.kind=boltzmann exploration.beta_init=10 exploration.beta_end=50 demo.dataset=$demos demo.ratio=0.25"
+  [yield]="exploration.yield_prob=0.1"
+  [escape]="exploration.escape=3 exploration.escape_beta=2"
 )
-order=(control kappa04 potential demos homotopy05 boltzmann nstep3 prefcurr boltz_demos)
+order=(control kappa04 potential demos homotopy05 boltzmann nstep3 prefcurr boltz_demos yield escape)
 arms=("${@:-${order[@]}}")
 evaluate() {  # evaluate NAME CHECKPOINT
   for p in 0.5 0.8; do

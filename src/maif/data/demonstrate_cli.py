@@ -62,6 +62,7 @@ _TOP = {
     "solutions",
     "solvers",
     "experiment",
+    "model.still_steps",
     "fov",
     "max_steps",
     "gamma",
@@ -91,6 +92,11 @@ def HELP():  # noqa: N802 - the command's help, as maif.cli reads it
             ("solvers", None, "solvers to run: NAME or NAME(KEY=VALUE,...), comma-separated"),
             ("solver.KEY", "-", "an option given to every solver of solvers="),
             ("experiment", None, "take fov / max_steps / gamma / keys from a training preset"),
+            (
+                "model.still_steps",
+                0,
+                "the trained network's model.still_steps: > 0 stores the stall counters it reads",
+            ),
             ("fov", 9, "field of view of the replay env"),
             ("max_steps", 256, "step limit (longer plans are not candidates)"),
             ("gamma", 0.95, "discount of the returns that label the plans"),
@@ -157,13 +163,18 @@ def demonstrate_main(argv: list[str]) -> int:
     fov = top.get("fov")
     max_steps = top.get("max_steps")
     gamma = top.get("gamma")
-    if top.get("experiment"):
+    still = top.get("model.still_steps")
+    if top.get("experiment") or still is not None:
         from maif.trainers.cli import load_config
 
-        cfg = load_config([f"experiment={top['experiment']}"])
-        fov = cfg.env.fov if fov is None else fov
-        max_steps = cfg.env.max_steps if max_steps is None else max_steps
-        gamma = cfg.loss.gamma if gamma is None else gamma
+        overrides = [f"experiment={top['experiment']}"] if top.get("experiment") else []
+        if still is not None:
+            overrides.append(f"model.still_steps={still}")
+        cfg = load_config(overrides)
+        if top.get("experiment"):
+            fov = cfg.env.fov if fov is None else fov
+            max_steps = cfg.env.max_steps if max_steps is None else max_steps
+            gamma = cfg.loss.gamma if gamma is None else gamma
         keys = default_transition_keys(cfg)
     preferences = top.get("preferences", DEFAULT_PREFERENCES)
     if isinstance(preferences, (int, float)):

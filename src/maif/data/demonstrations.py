@@ -386,8 +386,9 @@ def replay_plans(
         fov, max_steps: the env's field of view and horizon (the training ones).
         gamma: discount of the returns.
         transform: builds an extra torchrl transform appended to the replay env (after the
-            ``PreferenceTransform``), as a training env would carry it; rows and returns then
-            hold its reward.
+            ``PreferenceTransform`` and the :class:`~maif.envs.StillCounter`, whose stall
+            counters ``("agents", "still")`` are kept where ``keys`` list them), as a training
+            env would carry it; rows and returns then hold its reward.
         names: one name per plan for error messages (default ``"plan b"``).
 
     Raises:
@@ -409,7 +410,7 @@ def replay_plans(
     from torchrl.envs import TransformedEnv
     from torchrl.envs.utils import step_mdp
 
-    from maif.envs import MAiFEnv, PreferenceTransform
+    from maif.envs import MAiFEnv, PreferenceTransform, StillCounter
 
     B = instances.shape[0]
     names = list(names) if names is not None else [f"plan {b}" for b in range(B)]
@@ -428,6 +429,7 @@ def replay_plans(
         MAiFEnv(instances=instances, batch_size=[B], fov=fov, max_steps=max_steps),
         PreferenceTransform(lam=0.5),
     )
+    env.append_transform(StillCounter())  # stored where the keys ask (model.still_steps > 0)
     if transform is not None:
         env.append_transform(transform())
     td = env.reset()
@@ -573,7 +575,9 @@ def make_demonstrations(
         gamma: discount of the labelling returns (default: ``TrainConfig().loss.gamma``).
         preferences: the grid of ``lam`` to label (default ``0.0, 0.1, ..., 1.0``).
         keys: the keys to store (default :func:`default_transition_keys`, the trainer's);
-            ``("agents", "action")`` is always kept.
+            ``("agents", "action")`` is always kept. The replay env writes the stall counters
+            ``("agents", "still")`` (:class:`maif.envs.StillCounter`), kept where ``keys``
+            list them (the keys of a network with ``model.still_steps > 0``).
         transform: builds a torchrl transform appended to every replay env (e.g. the
             training env's reward shaping), see :func:`replay_plans`.
         copies: ``"each"`` (default): a winning plan is stored once per preference it wins;

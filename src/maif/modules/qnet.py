@@ -45,6 +45,7 @@ from maif.modules.keys import (
     PREFERENCE_KEY,
     RELATIVE_POSITION_KEY,
     STATE_KEY,
+    STILL_KEY,
 )
 
 __all__ = [
@@ -269,12 +270,22 @@ class RelativePositionEncoder(nn.Module):
     Using fractions (a mean over the others) rather than counts keeps the input scale the same
     for 5 or 40 agents.
 
+    With ``still_steps = K > 0`` the encoder also reads every agent's stall counter
+    (``("agents", "still")``, :class:`maif.envs.StillCounter`: the steps it has stayed in its
+    cell): a fourth channel holds, at each other agent's position, its fraction weight times
+    ``min(still, K) / K``, and one more scalar the agent's own ``min(still, K) / K``. A team
+    whose agents wait behind each other then looks different from one whose agents just
+    arrived, which the positions alone cannot tell (the stalls of the stall escape,
+    :mod:`maif.solvers.escape`). :meth:`expand_still_input` turns an encoder without it into
+    one that computes the same function until the new weights are trained.
+
     Args:
         radius: half-width ``r`` of the raster.
 
     Keyword Args:
         channels: output channels of the two stride-2 convolutions.
         out_features: size of the encoding.
+        still_steps: ``K``, where the stall counters saturate; 0 (default) reads none.
 
     Example:
         >>> enc = RelativePositionEncoder()
@@ -284,13 +295,20 @@ class RelativePositionEncoder(nn.Module):
         torch.Size([2, 3, 64])
     """
 
-    num_channels = 3
-
     def __init__(
-        self, radius: int = 5, *, channels: tuple[int, int] = (16, 32), out_features: int = 64
+        self,
+        radius: int = 5,
+        *,
+        channels: tuple[int, int] = (16, 32),
+        out_features: int = 64,
+        still_steps: int = 0,
     ) -> None:
         super().__init__()
+        if isinstance(still_steps, bool) or not isinstance(still_steps, int) or still_steps < 0:
+            raise ValueError(f"still_steps must be an integer >= 0, got {still_steps!r}")
         self.radius = radius
+        self.still_steps = still_steps
+        self.num_channels = 3 + (still_steps > 0)
         side = 2 * radius + 1
         self.side = side
         c1, c2 = channels
@@ -303,29 +321,41 @@ class RelativePositionEncoder(nn.Module):
         )
         s1 = (side + 1) // 2
         s2 = (s1 + 1) // 2
-        self.linear = nn.Sequential(nn.Linear(c2 * s2 * s2 + 3, out_features), nn.ReLU())
+        self.num_scalars = 3 + (still_steps > 0)
+        self.linear = nn.Sequential(
+            nn.Linear(c2 * s2 * s2 + self.num_scalars, out_features), nn.ReLU()
+        )
         self.out_features = out_features
 
-    def rasterise(self, relative_position: torch.Tensor) -> torch.Tensor:
-        """The ``[..., 3, 2r+1, 2r+1]`` image of a message ``[..., M', 4]``."""
+    def rasterise(
+        self, relative_position: torch.Tensor, stalled: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """The ``[..., C, 2r+1, 2r+1]`` image of a message ``[..., M', 4]``; ``stalled``
+        ``[..., M']`` (each listed agent's ``min(still, K) / K``) adds the fourth channel."""
         r, side = self.radius, self.side
         p, g = relative_position[..., :2], relative_position[..., 2:]
         other = relative_position.abs().sum(-1) > 0  # [..., M']
         n_other = other.sum(-1, keepdim=True).clamp_min(1).to(relative_position.dtype)
         weight = other.to(relative_position.dtype) / n_other  # [..., M']
-        coords = torch.stack([p, g, p - g], dim=-3)  # [..., 3, M', 2]
+        planes = [p, g, p - g]
+        weights = [weight] * 3
+        if stalled is not None:
+            planes.append(p)
+            weights.append(weight * stalled.to(weight.dtype))
+        C = len(planes)
+        coords = torch.stack(planes, dim=-3)  # [..., C, M', 2]
         cells = coords.round().clamp(-r, r).long() + r
-        flat = cells[..., 0] * side + cells[..., 1]  # [..., 3, M']
+        flat = cells[..., 0] * side + cells[..., 1]  # [..., C, M']
         lead = flat.shape[:-2]
-        flat = flat.reshape(-1, self.num_channels, flat.shape[-1])
-        w = weight.reshape(-1, 1, weight.shape[-1]).expand_as(flat)
-        img = torch.zeros(
-            flat.shape[0], self.num_channels, side * side, dtype=w.dtype, device=w.device
-        )
+        flat = flat.reshape(-1, C, flat.shape[-1])
+        w = torch.stack(weights, dim=-2).reshape(-1, C, weight.shape[-1])
+        img = torch.zeros(flat.shape[0], C, side * side, dtype=w.dtype, device=w.device)
         img.scatter_add_(-1, flat, w)
-        return img.reshape(*lead, self.num_channels, side, side)
+        return img.reshape(*lead, C, side, side)
 
-    def forward(self, relative_position: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, relative_position: torch.Tensor, still: torch.Tensor | None = None
+    ) -> torch.Tensor:
         if relative_position.ndim < 2 or relative_position.shape[-1] != 4:
             raise ValueError(
                 f"relative_position must be [..., M, M', 4], got {tuple(relative_position.shape)}"
@@ -334,11 +364,75 @@ class RelativePositionEncoder(nn.Module):
             raise ValueError("relative_position lists no agent (M' = 0)")
         rel = relative_position.to(torch.float32)
         lead = rel.shape[:-2]
-        img = _conv_input(self.rasterise(rel).reshape(-1, self.num_channels, self.side, self.side))
+        stalled = own = None
+        if self.still_steps > 0:
+            stalled = self._stalled(still, rel.shape)  # [..., M] the agents of the batch
+            own = stalled.unsqueeze(-1)  # [..., M, 1]
+            stalled = stalled.unsqueeze(-2).expand(rel.shape[:-1])  # [..., M, M']
+        elif still is not None:
+            raise ValueError("this encoder reads no stall counter (still_steps=0), got one")
+        img = self.rasterise(rel, stalled)
+        img = _conv_input(img.reshape(-1, self.num_channels, self.side, self.side))
         delta = best_offset(rel[..., :2], rel[..., 2:])  # [..., 2]
-        scalars = torch.cat([symlog(delta), symlog(delta.abs().sum(-1, keepdim=True))], -1)
-        x = torch.cat([self.conv(img), scalars.reshape(-1, 3)], -1)
+        parts = [symlog(delta), symlog(delta.abs().sum(-1, keepdim=True))]
+        if own is not None:
+            parts.append(own)
+        scalars = torch.cat(parts, -1)
+        x = torch.cat([self.conv(img), scalars.reshape(-1, self.num_scalars)], -1)
         return self.linear(x).reshape(*lead, self.out_features)
+
+    def _stalled(self, still: torch.Tensor | None, shape: torch.Size) -> torch.Tensor:
+        """``min(still, K) / K`` ``[..., M]`` from the counters ``[..., M, 1]``."""
+        if still is None:
+            raise ValueError(
+                f"this encoder reads the stall counters (still_steps={self.still_steps}): pass "
+                "('agents', 'still') [..., M, 1] (maif.envs.StillCounter writes it)"
+            )
+        M = shape[-2]
+        if still.shape != (*shape[:-3], M, 1) or M != shape[-3]:
+            raise ValueError(
+                f"still must be [..., M, 1] for a message [..., M, M, 4] of the same agents, got "
+                f"{tuple(still.shape)} and {tuple(shape)}"
+            )
+        return still[..., 0].to(torch.float32).clamp(0, self.still_steps) / self.still_steps
+
+    @torch.no_grad()
+    def expand_still_input(self, still_steps: int) -> RelativePositionEncoder:
+        """A copy of this encoder (which reads no stall counter) that reads them with
+        ``still_steps``, computing the same function: the new input channel's and scalar's
+        weights are zero, every other weight is this encoder's.
+
+        Example:
+            >>> enc = RelativePositionEncoder(3, channels=(4, 4), out_features=8)
+            >>> big = enc.expand_still_input(3)
+            >>> rel = torch.randn(2, 3, 3, 4)
+            >>> still = torch.randint(0, 9, (2, 3, 1))
+            >>> torch.allclose(enc(rel), big(rel, still))
+            True
+        """
+        if self.still_steps:
+            raise ValueError(f"this encoder already reads the stall counters ({self.still_steps})")
+        conv0 = self.conv[0]
+        out = RelativePositionEncoder(
+            self.radius,
+            channels=(conv0.out_channels, self.conv[2].out_channels),
+            out_features=self.out_features,
+            still_steps=still_steps,
+        ).to(conv0.weight.device)
+        out.load_state_dict(self.expanded_state(self.state_dict()))
+        return out
+
+    @staticmethod
+    def expanded_state(state: dict, prefix: str = "") -> dict:
+        """A ``state_dict`` holding an encoder without stall counters at ``prefix`` (e.g. a
+        whole value network's), with the stall input's zero weights added: the first
+        convolution gets one more input channel, the first linear layer one more input
+        column. A new dict; ``state`` is left as it was."""
+        out = dict(state)
+        for name in ("conv.0.weight", "linear.0.weight"):
+            value = state[prefix + name]
+            out[prefix + name] = torch.cat([value, value.new_zeros(value[:, :1].shape)], 1)
+        return out
 
 
 class MFQStateEncoder(nn.Module):
@@ -375,7 +469,18 @@ class MFQStateEncoder(nn.Module):
         self.linear = nn.Sequential(nn.Linear(in_features, out_features), nn.ReLU())
         self.out_features = out_features
 
-    def forward(self, observation: torch.Tensor, relative_position: torch.Tensor) -> torch.Tensor:
+    @property
+    def reads_still(self) -> bool:
+        """Whether the encoder takes the stall counters as a third input
+        (``RelativePositionEncoder(still_steps > 0)``)."""
+        return self.relative_position_encoder.still_steps > 0
+
+    def forward(
+        self,
+        observation: torch.Tensor,
+        relative_position: torch.Tensor,
+        still: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         if observation.shape[:-3] != relative_position.shape[:-2]:
             raise ValueError(
                 f"observation {tuple(observation.shape)} and relative_position "
@@ -383,7 +488,7 @@ class MFQStateEncoder(nn.Module):
             )
         with _autocast(self, observation):
             o = self.observation_encoder(observation)
-            r = self.relative_position_encoder(relative_position)
+            r = self.relative_position_encoder(relative_position, still)
             s = self.linear(torch.cat([o, r], -1))
         return s.float()
 
@@ -608,7 +713,8 @@ def make_mfq_value_network(
 
     Keyword Args:
         encoder_in_keys: keys fed to ``network.encoder`` (default: observation and relative
-            position of ``MAiFEnv``).
+            position of ``MAiFEnv``, and ``("agents", "still")`` when the encoder reads the
+            stall counters).
         mean_action_key, preference_key, state_key, action_value_key: the other keys.
 
     Example:
@@ -625,6 +731,8 @@ def make_mfq_value_network(
         network = MFQNetwork()
     if encoder_in_keys is None:
         encoder_in_keys = [OBSERVATION_KEY, RELATIVE_POSITION_KEY]
+        if getattr(network.encoder, "reads_still", False):
+            encoder_in_keys.append(STILL_KEY)
     encoder = TensorDictModule(network.encoder, in_keys=encoder_in_keys, out_keys=[state_key])
     head = TensorDictModule(
         network.head,

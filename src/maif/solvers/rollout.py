@@ -10,7 +10,9 @@ under its older name (it ran the greedy policy only when it was named). With
 :mod:`maif.solvers.shield` before the env steps (no agent collides; the policy's own action is
 each agent's first choice); the default ``shield=None`` runs the pure policy. With
 ``escape=StallEscape(...)`` (:mod:`maif.solvers.escape`) the agents of a stall sample their
-actions at a low inverse temperature (before the shield, where both are on).
+actions at a low inverse temperature (before the shield, where both are on). The rollout's env
+writes every agent's stall counter (:class:`maif.envs.StillCounter`), which the escape and a
+network with the stall input (``model.still_steps > 0``) read.
 
 Example:
     >>> from maif.envs import InstanceGenerator
@@ -29,13 +31,13 @@ import time
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
+from torchrl.envs import Compose, ExplorationType, TransformedEnv, set_exploration_type
 from torchrl.envs.utils import step_mdp
 
-from maif.envs import MAiFEnv, PreferenceTransform
+from maif.envs import MAiFEnv, PreferenceTransform, StillCounter
 from maif.envs.dynamics import ACTION_DELTAS, WAIT
 from maif.modules import make_mfq_policy
-from maif.modules.keys import ACTION_KEY, SCALAR_VALUE_KEY
+from maif.modules.keys import ACTION_KEY, SCALAR_VALUE_KEY, STILL_KEY
 from maif.solvers.escape import StallEscape
 from maif.solvers.shield import check_shield, cs_pibt, update_priorities
 
@@ -112,7 +114,7 @@ def policy_rollout(
                 max_steps=max_steps,
                 device=device,
             ),
-            PreferenceTransform(lam=lam),
+            Compose(PreferenceTransform(lam=lam), StillCounter()),
         )
         with torch.random.fork_rng(devices=[]):  # seeded sampling, the caller's RNG untouched
             torch.manual_seed(seed + lo)
@@ -145,8 +147,7 @@ def _rollout(
     escape: StallEscape | None = None,
 ) -> dict[str, torch.Tensor]:
     """One batch to the end; ``shield_grid`` (the chunk's ``[B, H, W]`` map) turns the
-    CS-PIBT shield on, ``escape`` the stall escape (``still`` counts each agent's steps
-    without a move).
+    CS-PIBT shield on, ``escape`` the stall escape.
 
     Finished envs sit out: under a ``"_step"`` mask while they are at most half of the envs
     stepped, and once they are more, the env continues with the unfinished ones only
@@ -162,7 +163,6 @@ def _rollout(
         makespan = torch.full((n,), -1, dtype=torch.int64)
         collisions = torch.zeros(n, dtype=torch.int64)
         alive = torch.arange(n)
-        still = torch.zeros(td["agents", "position"].shape[:2], dtype=torch.int64)
         if shield_grid is not None:
             priorities = torch.zeros(td["agents", "position"].shape[:2], dtype=torch.float64)
         for t in range(1, max_steps + 1):
@@ -171,14 +171,14 @@ def _rollout(
                 keep = (~sitting).nonzero().squeeze(-1)
                 env = _subset(env, keep)
                 td = td[keep.to(td.device)].exclude("_step")
-                alive, sitting, still = alive[keep], sitting[keep], still[keep]
+                alive, sitting = alive[keep], sitting[keep]
                 if shield_grid is not None:
                     shield_grid, priorities = shield_grid[keep], priorities[keep]
             if bool(sitting.any()):  # finished envs sit out (the env refuses to step them)
                 td.set("_step", ~sitting[:, None].to(td.device))
             td = _act(policy, td, sitting)
             if escape is not None:
-                _escape_step(td, escape, positions[-1][alive], still, sitting)
+                _escape_step(td, escape, positions[-1][alive], sitting)
             if shield_grid is not None:
                 _shield_step(td, shield_grid, priorities)
             td = env.step(td)
@@ -191,7 +191,6 @@ def _rollout(
             now = positions[-1].clone()
             now[alive] = torch.where(sitting[:, None, None], last, pos)
             positions.append(now)
-            still = torch.where((pos == last).all(-1), still + 1, 0)
             done = nxt["done"].reshape(-1).cpu() & ~sitting
             term = nxt["terminated"].reshape(-1).cpu() & done
             makespan[alive[term]] = t
@@ -235,12 +234,11 @@ def _act(policy, td, finished: torch.Tensor):
     return td
 
 
-def _escape_step(
-    td, escape: StallEscape, here: torch.Tensor, still: torch.Tensor, sitting: torch.Tensor
-) -> None:
+def _escape_step(td, escape: StallEscape, here: torch.Tensor, sitting: torch.Tensor) -> None:
     """Replace the one-hot actions in ``td`` of the agents of a stall (``escape.escaping`` at
-    the agents' cells ``here``, on the CPU; never those of a finished env) by draws at the
-    escape's inverse temperature."""
+    the agents' cells ``here``, on the CPU, with the env's stall counters; never those of a
+    finished env) by draws at the escape's inverse temperature."""
+    still = td.get(STILL_KEY)[..., 0].cpu()
     hot = escape.escaping(here, td.get(("agents", "goal")).cpu(), still) & ~sitting[:, None]
     if bool(hot.any()):
         action = td.get(ACTION_KEY)

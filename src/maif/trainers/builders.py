@@ -201,8 +201,9 @@ def make_env(
         layout, dynamic, switch_step: the rest of the level (:func:`make_generator`): its
             instance layout (or layouts), share of dynamic formations and their switch step.
             The env's map is the level's largest; every batch mixes the level's components.
-        still: add a :class:`~maif.envs.StillCounter` (the stall escape's behaviour policy,
-            ``exploration.escape``, reads its counts).
+        still: add a :class:`~maif.envs.StillCounter` (its counts are read by the stall
+            escape's behaviour policy, ``exploration.escape``, and by a network with
+            ``model.still_steps > 0``).
     """
     prefer_workqueue_threads()
     gen = make_generator(
@@ -303,7 +304,10 @@ def make_value_network(
         fov=fov, channels=tuple(model.obs_channels), out_features=model.obs_features
     )
     rel = RelativePositionEncoder(
-        model.rel_radius, channels=tuple(model.rel_channels), out_features=model.rel_features
+        model.rel_radius,
+        channels=tuple(model.rel_channels),
+        out_features=model.rel_features,
+        still_steps=model.still_steps,
     )
     encoder = MFQStateEncoder(obs, rel, out_features=model.state_features)
     head = PreferenceConditionedHead(model.state_features, hidden=model.hidden)

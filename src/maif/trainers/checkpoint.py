@@ -51,6 +51,7 @@ __all__ = [
     "resolve_checkpoint",
     "rng_state",
     "set_rng_state",
+    "with_still_input",
     "write_checkpoint",
 ]
 
@@ -302,3 +303,35 @@ def set_rng_state(state: dict) -> None:
     np.random.set_state(npst)
     version, internal, gauss = state["random"]
     random.setstate((version, tuple(internal), gauss))
+
+
+#: where a value network's relative-position encoder sits in its ``state_dict``
+_REL_ENCODER = "module.0.module.relative_position_encoder."
+
+
+def with_still_input(state: dict) -> dict:
+    """A ``maif train`` checkpoint's state for a network without the stall input, with the
+    stall input's zero weights added to its online and target networks
+    (:meth:`maif.modules.RelativePositionEncoder.expanded_state`), so that a network with
+    ``model.still_steps > 0`` can start from it (``init_from=``) and compute the same Q-values
+    until trained. A new dict; ``state`` is left as it was.
+
+    Raises:
+        ValueError: ``state`` has no ``policy_network`` / ``loss`` of a network without the
+            stall input.
+    """
+    from maif.modules import RelativePositionEncoder
+
+    grow = RelativePositionEncoder.expanded_state
+    try:
+        out = dict(state, policy_network=grow(state["policy_network"], _REL_ENCODER))
+        loss = state["loss"]
+        for params in ("value_network_params.", "target_value_network_params."):
+            loss = grow(loss, params + _REL_ENCODER)
+    except KeyError as err:
+        raise ValueError(
+            f"the checkpoint has no {err.args[0]!r}, so the stall input cannot be added: "
+            "init_from needs a maif train checkpoint of an MFQ network"
+        ) from None
+    out["loss"] = loss
+    return out

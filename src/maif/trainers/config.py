@@ -226,6 +226,9 @@ class ModelConfig:
     rel_features: int = 64  # relative-position encoding size
     state_features: int = 128  # state embedding size
     hidden: int = 128  # width of the preference-conditioned head
+    # > 0: the network also reads the stall counters ("agents", "still"; maif.envs.StillCounter),
+    # saturating at this many steps (RelativePositionEncoder(still_steps=)); 0 = off
+    still_steps: int = 0
 
 
 @dataclass

@@ -46,6 +46,7 @@ from maif.trainers.checkpoint import (
     read_resumable,
     rng_state,
     set_rng_state,
+    with_still_input,
     write_checkpoint,
 )
 from maif.trainers.config import TrainConfig
@@ -223,7 +224,7 @@ class MFCEQTrainer:
             start_frames=self.frames,  # the preference curriculum continues from here
             dynamic=level.dynamic,
             switch_step=level.switch_step,
-            still=self.cfg.exploration.escape is not None,
+            still=self.cfg.exploration.escape is not None or self.cfg.model.still_steps > 0,
         )
 
     def _sync_weights(self, collector) -> None:
@@ -709,7 +710,19 @@ class MFCEQTrainer:
         """
         path, state = read_resumable(path)
         source = f"init_from checkpoint {str(path)!r}"
-        accepted = "Accepted: a maif train checkpoint of the same model config (model.*)."
+        accepted = (
+            "Accepted: a maif train checkpoint of the same model config (model.*), or of the "
+            "same config without the stall input when model.still_steps > 0."
+        )
+        saved = (state.get("config") or {}).get("model") or {}
+        if self.cfg.model.still_steps > 0 and not saved.get("still_steps", 0):
+            state = with_still_input(state)
+            log.info(
+                "%s: the stall input added (model.still_steps=%d, zero weights: the same Q "
+                "until trained)",
+                source,
+                self.cfg.model.still_steps,
+            )
         self._check_networks(state, source, accepted)
         # the networks' weights only: zeta and gamma stay this run's (its homotopy, its loss)
         own = self.loss.state_dict()
