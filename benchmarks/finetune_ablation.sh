@@ -11,7 +11,8 @@
 # DEMO_SET: maif demonstrate instances=<32x32/10 set> out=DEMO_SET experiment=default copies=once
 #           solvers="swarm(w=1.0),spp(lam=0.5)" (read by the demos arms only)
 # The yield and escape arms (twelfth session): the two behaviour-policy levers for stalls,
-# exploration.yield_prob=0.1 and the stall escape exploration.escape=3 (EscapeExploration).
+# exploration.yield_prob=0.1 and the stall escape exploration.escape=3 (EscapeExploration), and
+# the escape with the stall counters as a network input (model.still_steps=8).
 set -euo pipefail
 out=${1:?OUT_DIR}; val=${2:?VAL_SET}; demos=${3:?DEMO_SET}; shift 3
 core=${CORE:-0}
@@ -29,8 +30,9 @@ declare -A ARMS=(
   [boltz_demos]="exploration.kind=boltzmann exploration.beta_init=10 exploration.beta_end=50 demo.dataset=$demos demo.ratio=0.25"
   [yield]="exploration.yield_prob=0.1"
   [escape]="exploration.escape=3 exploration.escape_beta=2"
+  [escape_still]="exploration.escape=3 exploration.escape_beta=2 model.still_steps=8"
 )
-order=(control kappa04 potential demos homotopy05 boltzmann nstep3 prefcurr boltz_demos yield escape)
+order=(control kappa04 potential demos homotopy05 boltzmann nstep3 prefcurr boltz_demos yield escape escape_still)
 arms=("${@:-${order[@]}}")
 evaluate() {  # evaluate NAME CHECKPOINT
   for p in 0.5 0.8; do
