@@ -495,18 +495,15 @@ class EscapeExploration(TensorDictModuleBase):
                 f"EscapeExploration needs {still_key!r}: add maif.envs.StillCounter to the env "
                 "(the trainer does with exploration.escape)"
             )
-        position = tensordict.get(position_key)
-        hot = self.escape.escaping(position, tensordict.get(goal_key), still.squeeze(-1))
-        if not bool(hot.any()):
-            return tensordict
         action = tensordict.get(action_key)
         scores = tensordict.get(scores_key)
-        if self.action_space == "categorical":
-            one_hot = torch.nn.functional.one_hot(action, scores.shape[-1])
-            out = self.escape.actions(one_hot, scores, hot).argmax(-1).to(action.dtype)
-        else:
-            out = self.escape.actions(action, scores, hot)
-        tensordict.set(self.out_keys[0], out)
+        categorical = self.action_space == "categorical"
+        one_hot = torch.nn.functional.one_hot(action, scores.shape[-1]) if categorical else action
+        where = (tensordict.get(position_key), tensordict.get(goal_key), still.squeeze(-1))
+        out = self.escape.apply(one_hot, scores, *where)
+        if out is not one_hot:
+            out = out.argmax(-1).to(action.dtype) if categorical else out
+            tensordict.set(self.out_keys[0], out)
         return tensordict
 
 

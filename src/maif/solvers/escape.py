@@ -108,6 +108,23 @@ class StallEscape:
             out[escaping] = torch.nn.functional.one_hot(drawn, action.shape[-1]).to(action)
         return out
 
+    def apply(
+        self,
+        action: torch.Tensor,
+        scores: torch.Tensor,
+        positions: torch.Tensor,
+        goals: torch.Tensor,
+        still: torch.Tensor,
+        frozen: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """One step of the rule: :meth:`actions` at :meth:`escaping` (the arguments of both),
+        never for the agents of an env marked in ``frozen`` ``[B]`` (e.g. a finished one);
+        ``action`` itself when nobody escapes, else a new tensor."""
+        hot = self.escaping(positions, goals, still)
+        if frozen is not None:
+            hot &= ~frozen[:, None]
+        return self.actions(action, scores, hot) if bool(hot.any()) else action
+
 
 def make_escape(
     patience: int | None, beta: float = 2.0, name: str = "escape"

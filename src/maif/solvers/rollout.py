@@ -238,12 +238,18 @@ def _escape_step(td, escape: StallEscape, here: torch.Tensor, sitting: torch.Ten
     """Replace the one-hot actions in ``td`` of the agents of a stall (``escape.escaping`` at
     the agents' cells ``here``, on the CPU, with the env's stall counters; never those of a
     finished env) by draws at the escape's inverse temperature."""
-    still = td.get(STILL_KEY)[..., 0].cpu()
-    hot = escape.escaping(here, td.get(("agents", "goal")).cpu(), still) & ~sitting[:, None]
-    if bool(hot.any()):
-        action = td.get(ACTION_KEY)
-        scores = td.get(SCALAR_VALUE_KEY).cpu()  # escape.actions detaches
-        td.set(ACTION_KEY, escape.actions(action.cpu(), scores, hot).to(action.device))
+    action = td.get(ACTION_KEY)
+    before = action.cpu()
+    out = escape.apply(
+        before,
+        td.get(SCALAR_VALUE_KEY).cpu(),  # escape.actions detaches
+        here,
+        td.get(("agents", "goal")).cpu(),
+        td.get(STILL_KEY)[..., 0].cpu(),
+        frozen=sitting,
+    )
+    if out is not before:
+        td.set(ACTION_KEY, out.to(action.device))
 
 
 def _shield_step(td, grid: torch.Tensor, priorities: torch.Tensor) -> None:
