@@ -162,3 +162,76 @@ def test_composes_with_envelope_loss():
     out = margin(data)
     assert float(out["loss_demo"].detach()) < 0.2 * first
     assert float(out["demo_accuracy"]) == 1.0
+
+
+def stall_row(action: str) -> TensorDict:
+    """One demo row of a stall played on a string map, with ``action`` demonstrated.
+
+    ``a`` must pass ``b`` in a corridor, and ``b`` sits on its goal ``B`` from step 2 on; ``c``
+    reaches its goal in the corridor below. After five steps ``a`` has stood still for 3 (its
+    moves into ``b`` are reverted), ``b`` too, ``c`` for 1.
+    """
+    from torchrl.envs import TransformedEnv
+
+    from maif.envs import MAiFEnv, StillCounter, instances_from_maps, parse_actions
+
+    env = TransformedEnv(
+        MAiFEnv(
+            instances=instances_from_maps(
+                """
+                #######
+                #ab.BA#
+                #######
+                #c...C#
+                #######
+                """
+            ),
+            batch_size=[1],
+        ),
+        StillCounter(),
+    )
+    td = env.reset()
+    for moves in ("RRR", "RRR", "RWR", "RWR", "WWW"):
+        td.set(("agents", "action"), parse_actions(moves))
+        td = env.step(td)["next"].clone()
+    assert td["agents", "still"].squeeze(-1).tolist() == [[3, 3, 1]]
+    row = td.select(("agents", "observation"), ("agents", "relative_position"), ("agents", "still"))
+    row["agents", "action"] = parse_actions(action)
+    row["agents", "q_in"] = torch.zeros(1, 3, 5, 2)  # every Q 0: each agent's term is the margin
+    row["preference"] = torch.tensor([[0.5, 0.5]])
+    row["demo"] = torch.tensor([[True]])
+    return row
+
+
+def test_stall_rule_drops_the_waits_and_weights_the_moves_of_a_stall():
+    from maif.solvers.escape import StallEscape
+
+    loss = DemonstrationMarginLoss(table_net(), stall=StallEscape(patience=3), stall_weight=4.0)
+    assert ("agents", "still") in loss.in_keys
+    # a (stuck) and b (seated next to it) are in the stall, c (seated apart) is not
+    weights = loss.stall_weights(stall_row("WRW"))
+    assert weights.tolist() == [[0.0, 4.0, 1.0]]  # a's wait 0, b's move 4, c's wait 1
+    torch.testing.assert_close(loss.margin_terms(stall_row("WRW"))["j_e"], torch.tensor([4.0]))
+    torch.testing.assert_close(  # b waits too: only c's margin is left
+        loss.margin_terms(stall_row("WWW"))["j_e"], torch.tensor([0.8])
+    )
+    torch.testing.assert_close(  # a patience of 4: nobody is in a stall yet
+        DemonstrationMarginLoss(table_net(), stall=StallEscape(patience=4)).margin_terms(
+            stall_row("WRW")
+        )["j_e"],
+        torch.tensor([2.4]),
+    )
+    plain = DemonstrationMarginLoss(table_net()).margin_terms(stall_row("WRW"))
+    torch.testing.assert_close(plain["j_e"], torch.tensor([2.4]))
+
+
+def test_stall_rule_needs_the_counts():
+    from maif.solvers.escape import StallEscape
+
+    loss = DemonstrationMarginLoss(table_net(), stall=StallEscape(3))
+    with pytest.raises(KeyError, match="'agents', 'still'.*StillCounter"):
+        loss.margin_terms(stall_row("WRW").exclude(("agents", "still")))
+    with pytest.raises(TypeError, match="StallEscape"):
+        DemonstrationMarginLoss(table_net(), stall=3)
+    with pytest.raises(ValueError, match="stall_weight must be >= 0"):
+        DemonstrationMarginLoss(table_net(), stall=StallEscape(3), stall_weight=-1.0)

@@ -81,3 +81,28 @@ def test_demonstrations_carry_the_counters_a_network_reads(tmp_path):
     assert STILL_KEY not in load_transitions(tmp_path / "plain").keys(True)
     with pytest.raises(ValueError, match=r"has no \('agents', 'still'\)"):
         DemoReplay(tmp_path / "plain", keys=keys)
+
+
+def test_demo_stall_rule_trains_on_demonstrations_with_the_counts(tmp_path):
+    cfg = smoke(tmp_path / "keys", "model.still_steps=4")
+    inst = InstanceGenerator(12, 3, 3, seed=2).sample(3)
+    make_demonstrations(
+        inst,
+        tmp_path / "demos",
+        solvers=["swarm"],
+        keys=default_transition_keys(cfg),
+        preferences=[0.5],
+    )
+    demo = [f"demo.dataset={tmp_path / 'demos'}", "demo.stall_patience=2", "demo.stall_weight=3"]
+    trainer = MFCEQTrainer(
+        smoke(tmp_path / "run", "collector.total_frames=256", "model.still_steps=4", *demo)
+    )
+    assert trainer.demo_loss.stall.patience == 2 and trainer.demo_loss.stall_weight == 3.0
+    trainer.train()
+    assert trainer.frames >= 256
+    with pytest.raises(ValueError, match="demo.stall_patience reads the still counts"):
+        MFCEQTrainer(smoke(tmp_path / "no", *demo))
+    with pytest.raises(ValueError, match="demo.stall_patience: escape patience"):
+        MFCEQTrainer(
+            smoke(tmp_path / "bad", "model.still_steps=4", *demo[:1], "demo.stall_patience=0")
+        )

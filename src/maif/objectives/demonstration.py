@@ -14,6 +14,17 @@ margin under the row's own preference. Rows whose ``"demo"`` flag is False (coll
 transitions) or that carry no ``"demo"`` entry contribute 0, as DQfD's ``lambda_2`` applies
 to demonstration samples only.
 
+Stalls (``stall=StallEscape(patience=K)``). A plan made with the execution-time stall escape
+(``solver.escape=K``) shows how a stall ends: a seated agent next to a stuck one makes way. But
+the escape draws from a hot Boltzmann policy, so most of its steps in a stall are waits, and the
+plain margin then teaches the network to wait exactly where it should not. With ``stall``, the
+term of every agent the escape's rule puts in a stall (:meth:`StallEscape.stalled`: off its goal
+and still for ``K`` steps, or on its goal 4-adjacent to such an agent) counts only where its
+demonstrated action is a move, with weight ``stall_weight``; a wait there counts 0. The rule is
+read from the row itself: ``("agents", "still")`` (:class:`maif.envs.StillCounter`), on the goal
+= no shortest-path direction at the agent's own cell (observation channels 2-5), neighbours from
+``("agents", "relative_position")``.
+
 Composition. The loss is a separate :class:`~torchrl.objectives.LossModule` that takes the
 *same* value network as the envelope loss: torchrl's functional conversion keeps the module's
 own ``nn.Parameter`` objects, so both losses differentiate the same parameters and one
@@ -63,6 +74,7 @@ from torch import nn
 from torchrl.objectives.common import LossModule
 
 from maif.objectives.reduction import TeamSum
+from maif.solvers.escape import StallEscape
 
 __all__ = ["DemonstrationMarginLoss", "DEFAULT_MARGIN"]
 
@@ -87,6 +99,9 @@ class DemonstrationMarginLoss(LossModule):
             ``"none"``.
         check_inputs: validate shapes, that the actions are one-hot and that preferences of
             demo rows lie on the simplex.
+        stall: the stall escape's rule (its ``patience``): drop the waits of agents in a stall
+            and weight their moves by ``stall_weight`` (module docstring); ``None``: off.
+        stall_weight: the weight of a stalled agent's demonstrated move (``>= 0``).
 
     The output holds ``loss_demo`` (``weight * J_E`` reduced), and, detached,
     ``demo_fraction`` (share of demo rows in the batch) and ``demo_accuracy`` (share of the
@@ -104,12 +119,17 @@ class DemonstrationMarginLoss(LossModule):
             action: one-hot joint action ``[*B, M, A]`` (the demonstrated ``a_E``).
             action_value: where the value network writes vector Q-values ``[*B, M, A, K]``.
             demo: ``[*B, 1]`` (or ``[*B]``) bool; missing = no demonstration in the batch.
+            observation, relative_position, still: read with ``stall`` only (the agents'
+                ``[*B, M, 6, L, L]`` views, ``[*B, M, M, 4]`` messages, ``[*B, M, 1]`` counts).
         """
 
         preference: NestedKey = "preference"
         action: NestedKey = ("agents", "action")
         action_value: NestedKey = ("agents", "action_value")
         demo: NestedKey = "demo"
+        observation: NestedKey = ("agents", "observation")
+        relative_position: NestedKey = ("agents", "relative_position")
+        still: NestedKey = ("agents", "still")
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
@@ -128,6 +148,8 @@ class DemonstrationMarginLoss(LossModule):
         team_reduction: nn.Module | None = None,
         reduction: str = "mean",
         check_inputs: bool = True,
+        stall: StallEscape | None = None,
+        stall_weight: float = 1.0,
     ) -> None:
         if not isinstance(value_network, TensorDictModuleBase):
             raise ValueError(
@@ -138,6 +160,12 @@ class DemonstrationMarginLoss(LossModule):
             raise ValueError(f"margin must be >= 0, got {margin}")
         if not weight >= 0:
             raise ValueError(f"weight must be >= 0, got {weight}")
+        if stall is not None and not isinstance(stall, StallEscape):
+            raise TypeError(
+                f"stall must be a maif.solvers.escape.StallEscape, got {type(stall).__name__}"
+            )
+        if not stall_weight >= 0:
+            raise ValueError(f"stall_weight must be >= 0, got {stall_weight}")
         if reduction not in ("mean", "sum", "none"):
             raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")
         super().__init__()
@@ -146,6 +174,8 @@ class DemonstrationMarginLoss(LossModule):
         self.team_reduction = team_reduction if team_reduction is not None else TeamSum()
         self.reduction = reduction
         self.check_inputs = check_inputs
+        self.stall = stall
+        self.stall_weight = float(stall_weight)
         self._in_keys = None
         # no target network: the margin term does not bootstrap. The functional params are the
         # module's own Parameter objects, shared with any other loss built on the same network.
@@ -160,6 +190,8 @@ class DemonstrationMarginLoss(LossModule):
         if self._in_keys is None:
             k = self.tensor_keys
             keys = [k.action, k.preference, k.demo, *self.value_network.in_keys]
+            if self.stall is not None:
+                keys += [k.observation, k.relative_position, k.still]
             self._in_keys = list(dict.fromkeys(keys))
         return self._in_keys
 
@@ -237,7 +269,15 @@ class DemonstrationMarginLoss(LossModule):
         M = flat.get(k.action).shape[-2]
         correct = torch.zeros(N, M, dtype=torch.bool, device=flat.device)
         if bool(mask.any()):
-            rows = flat[mask].select(k.action, *net.in_keys)
+            stall_keys = [k.observation, k.relative_position, k.still] if self.stall else []
+            missing = [key for key in stall_keys if key not in flat.keys(True)]
+            if missing:
+                raise KeyError(
+                    f"the margin loss's stall rule reads {missing[0]!r}, which the batch lacks "
+                    "(the still counts come from maif.envs.StillCounter: train with "
+                    "model.still_steps and demonstrations written with it)"
+                )
+            rows = flat[mask].select(k.action, *dict.fromkeys([*net.in_keys, *stall_keys]))
             with self.value_network_params.to_module(net):
                 out = net(rows.exclude(k.action).clone(recurse=False))
             q = out.get(k.action_value, None)
@@ -254,12 +294,29 @@ class DemonstrationMarginLoss(LossModule):
             q_expert = (scal * expert).sum(-1)  # [n, M]
             augmented = scal + self.margin * (1.0 - expert)  # + l(a_E, a)
             per_agent = augmented.amax(-1) - q_expert  # [n, M], >= 0
+            if self.stall is not None:
+                per_agent = per_agent * self.stall_weights(rows).to(per_agent.dtype)
             team = self.team_reduction(per_agent.unsqueeze(-1)).squeeze(-1)  # [n]
             j_e = j_e.to(team.dtype).masked_scatter(mask, team)
             with torch.no_grad():
                 hit = scal.argmax(-1) == expert.argmax(-1)
                 correct = correct.masked_scatter(mask[:, None].expand(N, M), hit)
         return TensorDict(j_e=j_e, demo=mask, correct=correct, batch_size=[N])
+
+    def stall_weights(self, rows: TensorDictBase) -> torch.Tensor:
+        """``[n, M]`` weights of the agents' margin terms under ``stall`` (module docstring):
+        0 for a wait in a stall, ``stall_weight`` for a move in a stall, 1 elsewhere."""
+        k = self.tensor_keys
+        obs = rows.get(k.observation)
+        c = obs.shape[-1] // 2
+        on_goal = obs[..., 2:6, c, c].sum(-1) == 0  # no move lowers the distance
+        adjacent = rows.get(k.relative_position)[..., :2].abs().sum(-1) == 1
+        hot = self.stall.stalled(on_goal, adjacent, rows.get(k.still).squeeze(-1))
+        waits = rows.get(k.action)[..., -1].bool()  # the wait is the last action
+        weights = torch.ones(hot.shape, device=hot.device)
+        weights[hot & ~waits] = self.stall_weight
+        weights[hot & waits] = 0.0
+        return weights
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:

@@ -91,9 +91,27 @@ class StallEscape:
             still: ``[B, M]`` how many steps each agent has stayed in its cell.
         """
         on_goal = (positions == goals).all(-1)
-        stuck = (still >= self.patience) & ~on_goal
         adjacent = (positions[:, :, None] - positions[:, None]).abs().sum(-1) == 1
-        return stuck | (on_goal & (adjacent & stuck[:, None, :]).any(-1))
+        return self.stalled(on_goal, adjacent, still)
+
+    def stalled(
+        self, on_goal: torch.Tensor, adjacent: torch.Tensor, still: torch.Tensor
+    ) -> torch.Tensor:
+        """:meth:`escaping` from what each agent knows: ``[..., M]`` bool.
+
+        Args:
+            on_goal: ``[..., M]`` bool, the agent sits on its current goal.
+            adjacent: ``[..., M, M]`` bool, agents ``i`` and ``j`` are 4-neighbours.
+            still: ``[..., M]`` how many steps each agent has stayed in its cell.
+
+        Example:
+            >>> rule = StallEscape(patience=3)
+            >>> adjacent = torch.tensor([[False, True], [True, False]])
+            >>> rule.stalled(torch.tensor([False, True]), adjacent, torch.tensor([3, 0])).tolist()
+            [True, True]
+        """
+        stuck = (still >= self.patience) & ~on_goal
+        return stuck | (on_goal & (adjacent & stuck[..., None, :]).any(-1))
 
     def actions(
         self, action: torch.Tensor, scores: torch.Tensor, escaping: torch.Tensor

@@ -308,6 +308,12 @@ class DemoConfig:
     margin: float = 0.8  # DQfD's margin l(a_E, a) off the demonstrated action
     margin_weight: float = 1.0  # lambda_2: weight of loss_demo beside the envelope loss
     pretrain_updates: int = 0  # updates on demonstrations only (TD + margin) before collecting
+    # the stall rule of the margin (DemonstrationMarginLoss(stall=)): agents in a stall by the
+    # escape's rule with this patience (off the goal and still for K steps, or seated next to
+    # such an agent) count only where the demonstration moves, weighted by stall_weight; their
+    # waits count 0. Needs model.still_steps (the counts in the rows). null = off
+    stall_patience: int | None = None
+    stall_weight: float = 1.0
 
 
 @dataclass

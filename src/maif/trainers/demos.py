@@ -55,6 +55,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from maif.objectives.demonstration import DemonstrationMarginLoss
 from maif.objectives.schedules import make_schedule
+from maif.solvers.escape import make_escape
 
 __all__ = [
     "DemoReplay",
@@ -165,11 +166,15 @@ def mix_batches(collected: TensorDictBase | None, demos: TensorDictBase | None, 
 
 def make_demo_loss(value_network, demo_cfg, team_reduction=None) -> DemonstrationMarginLoss:
     """The margin loss of ``demo`` on the envelope loss's network (and team reduction)."""
+    if not demo_cfg.stall_weight >= 0:
+        raise ValueError(f"demo.stall_weight must be >= 0, got {demo_cfg.stall_weight}")
     return DemonstrationMarginLoss(
         value_network,
         margin=demo_cfg.margin,
         weight=demo_cfg.margin_weight,
         team_reduction=team_reduction,
+        stall=make_escape(demo_cfg.stall_patience, name="demo.stall_patience"),
+        stall_weight=demo_cfg.stall_weight,
     )
 
 

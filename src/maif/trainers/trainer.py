@@ -180,6 +180,11 @@ class MFCEQTrainer:
         self._batch_agents: int | None = None  # M of the batch collected last
         self._resumed_agents: int | None = None  # ... before the checkpoint this run resumed
         self.demos = self.demo_loss = None
+        if cfg.demo.stall_patience is not None and cfg.model.still_steps <= 0:
+            raise ValueError(
+                "demo.stall_patience reads the still counts of the rows: set model.still_steps "
+                "(and write the demonstrations with it)"
+            )
         if cfg.demo.dataset:  # DQfD: a never-evicted demo buffer and the margin loss
             self.demos = DemoReplay.from_config(
                 cfg.demo, self._transition_keys(), cfg.seed, steps_key=self._steps_key()
