@@ -269,7 +269,9 @@ class DemonstrationMarginLoss(LossModule):
         M = flat.get(k.action).shape[-2]
         correct = torch.zeros(N, M, dtype=torch.bool, device=flat.device)
         if bool(mask.any()):
-            stall_keys = [k.observation, k.relative_position, k.still] if self.stall else []
+            stall_keys = (
+                [k.observation, k.relative_position, k.still] if self.stall is not None else []
+            )
             missing = [key for key in stall_keys if key not in flat.keys(True)]
             if missing:
                 raise KeyError(
