@@ -2,8 +2,8 @@
 
 Reads demonstration rows that carry the stall counters (``maif demonstrate ...
 model.still_steps=K``), puts every agent-step in one of three groups by the stall escape's rule
-(:meth:`maif.solvers.escape.StallEscape.stalled`, read from the rows as
-``DemonstrationMarginLoss(stall=)`` reads it): **stuck** (off its goal, still for ``patience``
+(:meth:`maif.solvers.escape.StallEscape.stalled`, read from the rows by
+``DemonstrationMarginLoss.stall_view``): **stuck** (off its goal, still for ``patience``
 steps), **seated beside** (on its goal, 4-adjacent to a stuck agent), **seated elsewhere** (on
 its goal, no stuck neighbour). For each checkpoint it reports the share of each group where the
 network's greedy action ``argmax_a omega^T Q`` (at the row's preference) is a move, and the mean
@@ -24,18 +24,16 @@ import torch
 from tensordict import TensorDict
 
 from maif.data.trajectories import load_transitions
-from maif.modules.keys import STILL_KEY
+from maif.objectives import DemonstrationMarginLoss
 from maif.solvers.escape import StallEscape
 from maif.solvers.learned import load_policy_network
 
 
-def groups(rows: TensorDict, patience: int) -> dict[str, torch.Tensor]:
-    obs = rows["agents", "observation"]
-    c = obs.shape[-1] // 2
-    on_goal = obs[..., 2:6, c, c].sum(-1) == 0
-    adjacent = rows["agents", "relative_position"][..., :2].abs().sum(-1) == 1
-    still = rows[STILL_KEY].squeeze(-1)
-    hot = StallEscape(patience).stalled(on_goal, adjacent, still)
+def groups(rows: TensorDict, patience: int, net) -> dict[str, torch.Tensor]:
+    """The three groups ``[N, M]``, read as the margin loss on ``net`` reads a stall."""
+    rule = StallEscape(patience)
+    on_goal, adjacent, still = DemonstrationMarginLoss(net, stall=rule).stall_view(rows)
+    hot = rule.stalled(on_goal, adjacent, still)
     return {
         "stuck": hot & ~on_goal,
         "seated beside": hot & on_goal,
@@ -64,7 +62,7 @@ def main(argv=None) -> int:
     p.add_argument("--patience", type=int, default=3)
     args = p.parse_args(argv)
     rows = load_transitions(args.demos)
-    g = groups(rows, args.patience)
+    g = groups(rows, args.patience, load_policy_network(args.checkpoints[0])[0])
     demo_moves = rows["agents", "action"].argmax(-1) != 4
     sizes = ", ".join(f"{k} {int(v.sum())}" for k, v in g.items())
     print(f"{args.demos}: {rows.shape[0]} rows x {rows['agents'].shape[1]} agents; {sizes}")

@@ -305,16 +305,22 @@ class DemonstrationMarginLoss(LossModule):
                 correct = correct.masked_scatter(mask[:, None].expand(N, M), hit)
         return TensorDict(j_e=j_e, demo=mask, correct=correct, batch_size=[N])
 
-    def stall_weights(self, rows: TensorDictBase) -> torch.Tensor:
-        """``[n, M]`` weights of the agents' margin terms under ``stall`` (module docstring):
-        0 for a wait in a stall, ``stall_weight`` for a move in a stall, 1 elsewhere."""
+    def stall_view(self, rows: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """What the stall rule reads from rows ``[n]``: ``on_goal [n, M]`` (no move lowers the
+        distance), ``adjacent [n, M, M]`` (4-neighbours) and ``still [n, M]``, the arguments of
+        :meth:`StallEscape.stalled`."""
         k = self.tensor_keys
         obs = rows.get(k.observation)
         c = obs.shape[-1] // 2
-        on_goal = obs[..., 2:6, c, c].sum(-1) == 0  # no move lowers the distance
+        on_goal = obs[..., 2:6, c, c].sum(-1) == 0
         adjacent = rows.get(k.relative_position)[..., :2].abs().sum(-1) == 1
-        hot = self.stall.stalled(on_goal, adjacent, rows.get(k.still).squeeze(-1))
-        waits = rows.get(k.action)[..., -1].bool()  # the wait is the last action
+        return on_goal, adjacent, rows.get(k.still).squeeze(-1)
+
+    def stall_weights(self, rows: TensorDictBase) -> torch.Tensor:
+        """``[n, M]`` weights of the agents' margin terms under ``stall`` (module docstring):
+        0 for a wait in a stall, ``stall_weight`` for a move in a stall, 1 elsewhere."""
+        hot = self.stall.stalled(*self.stall_view(rows))
+        waits = rows.get(self.tensor_keys.action)[..., -1].bool()  # the wait is the last action
         weights = torch.ones(hot.shape, device=hot.device)
         weights[hot & ~waits] = self.stall_weight
         weights[hot & waits] = 0.0
