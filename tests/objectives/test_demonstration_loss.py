@@ -225,6 +225,27 @@ def test_stall_rule_drops_the_waits_and_weights_the_moves_of_a_stall():
     torch.testing.assert_close(plain["j_e"], torch.tensor([2.4]))
 
 
+def test_goal_margin_is_the_margin_of_the_seated_agents():
+    from maif.solvers.escape import StallEscape
+
+    # a is off its goal, b and c sit on theirs; every Q is 0, so each term is the agent's margin
+    seated = DemonstrationMarginLoss(table_net(), goal_margin=0.1)
+    assert ("agents", "observation") in seated.in_keys
+    assert seated.on_goal(stall_row("WRW")).tolist() == [[False, True, True]]
+    torch.testing.assert_close(seated.margins(stall_row("WRW")), torch.tensor([[0.8, 0.1, 0.1]]))
+    torch.testing.assert_close(seated.margin_terms(stall_row("WRW"))["j_e"], torch.tensor([1.0]))
+    with_stall = DemonstrationMarginLoss(  # a's wait 0, b's move 4 * 0.1, c's wait 0.1
+        table_net(), stall=StallEscape(3), stall_weight=4.0, goal_margin=0.1
+    )
+    torch.testing.assert_close(
+        with_stall.margin_terms(stall_row("WRW"))["j_e"], torch.tensor([0.5])
+    )
+    with pytest.raises(KeyError, match="'agents', 'observation'"):
+        seated.margin_terms(stall_row("WRW").exclude(("agents", "observation")))
+    with pytest.raises(ValueError, match="goal_margin must be >= 0"):
+        DemonstrationMarginLoss(table_net(), goal_margin=-0.1)
+
+
 def test_stall_rule_needs_the_counts():
     from maif.solvers.escape import StallEscape
 

@@ -95,9 +95,16 @@ def test_demo_stall_rule_trains_on_demonstrations_with_the_counts(tmp_path):
     )
     demo = [f"demo.dataset={tmp_path / 'demos'}", "demo.stall_patience=2", "demo.stall_weight=3"]
     trainer = MFCEQTrainer(
-        smoke(tmp_path / "run", "collector.total_frames=256", "model.still_steps=4", *demo)
+        smoke(
+            tmp_path / "run",
+            "collector.total_frames=256",
+            "model.still_steps=4",
+            *demo,
+            "demo.goal_margin=0.1",
+        )
     )
     assert trainer.demo_loss.stall.patience == 2 and trainer.demo_loss.stall_weight == 3.0
+    assert trainer.demo_loss.goal_margin == 0.1 and trainer.demo_loss.margin == 0.8
     trainer.train()
     assert trainer.frames >= 256
     with pytest.raises(ValueError, match="demo.stall_patience reads the still counts"):

@@ -25,6 +25,11 @@ read from the row itself: ``("agents", "still")`` (:class:`maif.envs.StillCounte
 = no shortest-path direction at the agent's own cell (observation channels 2-5), neighbours from
 ``("agents", "relative_position")``.
 
+Seated agents (``goal_margin``). The teachers' agents on their goals almost always wait, so the
+plain margin makes every seated agent's wait beat its moves by ``margin``, a gap that TD alone
+does not put there and that a seated agent must overcome to make way. ``goal_margin`` is the
+margin of the agents on their goals (read as above), ``margin`` stays that of the others.
+
 Composition. The loss is a separate :class:`~torchrl.objectives.LossModule` that takes the
 *same* value network as the envelope loss: torchrl's functional conversion keeps the module's
 own ``nn.Parameter`` objects, so both losses differentiate the same parameters and one
@@ -102,6 +107,8 @@ class DemonstrationMarginLoss(LossModule):
         stall: the stall escape's rule (its ``patience``): drop the waits of agents in a stall
             and weight their moves by ``stall_weight`` (module docstring); ``None``: off.
         stall_weight: the weight of a stalled agent's demonstrated move (``>= 0``).
+        goal_margin: ``l(a_E, a)`` of the agents on their goals (``>= 0``; module docstring);
+            ``None``: ``margin`` for every agent.
 
     The output holds ``loss_demo`` (``weight * J_E`` reduced), and, detached,
     ``demo_fraction`` (share of demo rows in the batch) and ``demo_accuracy`` (share of the
@@ -120,7 +127,8 @@ class DemonstrationMarginLoss(LossModule):
             action_value: where the value network writes vector Q-values ``[*B, M, A, K]``.
             demo: ``[*B, 1]`` (or ``[*B]``) bool; missing = no demonstration in the batch.
             observation, relative_position, still: read with ``stall`` only (the agents'
-                ``[*B, M, 6, L, L]`` views, ``[*B, M, M, 4]`` messages, ``[*B, M, 1]`` counts).
+                ``[*B, M, 6, L, L]`` views, ``[*B, M, M, 4]`` messages, ``[*B, M, 1]`` counts);
+                ``goal_margin`` reads ``observation``.
         """
 
         preference: NestedKey = "preference"
@@ -150,6 +158,7 @@ class DemonstrationMarginLoss(LossModule):
         check_inputs: bool = True,
         stall: StallEscape | None = None,
         stall_weight: float = 1.0,
+        goal_margin: float | None = None,
     ) -> None:
         if not isinstance(value_network, TensorDictModuleBase):
             raise ValueError(
@@ -166,10 +175,13 @@ class DemonstrationMarginLoss(LossModule):
             )
         if not stall_weight >= 0:
             raise ValueError(f"stall_weight must be >= 0, got {stall_weight}")
+        if goal_margin is not None and not goal_margin >= 0:
+            raise ValueError(f"goal_margin must be >= 0, got {goal_margin}")
         if reduction not in ("mean", "sum", "none"):
             raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}")
         super().__init__()
         self.margin = float(margin)
+        self.goal_margin = None if goal_margin is None else float(goal_margin)
         self.weight = float(weight)
         self.team_reduction = team_reduction if team_reduction is not None else TeamSum()
         self.reduction = reduction
@@ -190,10 +202,16 @@ class DemonstrationMarginLoss(LossModule):
         if self._in_keys is None:
             k = self.tensor_keys
             keys = [k.action, k.preference, k.demo, *self.value_network.in_keys]
-            if self.stall is not None:
-                keys += [k.observation, k.relative_position, k.still]
-            self._in_keys = list(dict.fromkeys(keys))
+            self._in_keys = list(dict.fromkeys([*keys, *self._rule_keys()]))
         return self._in_keys
+
+    def _rule_keys(self) -> list[NestedKey]:
+        """The keys the stall rule and ``goal_margin`` read (beyond the network's)."""
+        k = self.tensor_keys
+        keys = [k.observation, k.relative_position, k.still] if self.stall is not None else []
+        if self.goal_margin is not None and k.observation not in keys:
+            keys.append(k.observation)
+        return keys
 
     @in_keys.setter
     def in_keys(self, value) -> None:  # LossModule's base may assign it
@@ -269,17 +287,15 @@ class DemonstrationMarginLoss(LossModule):
         M = flat.get(k.action).shape[-2]
         correct = torch.zeros(N, M, dtype=torch.bool, device=flat.device)
         if bool(mask.any()):
-            stall_keys = (
-                [k.observation, k.relative_position, k.still] if self.stall is not None else []
-            )
-            missing = [key for key in stall_keys if key not in flat.keys(True)]
+            rule_keys = self._rule_keys()
+            missing = [key for key in rule_keys if key not in flat.keys(True)]
             if missing:
                 raise KeyError(
-                    f"the margin loss's stall rule reads {missing[0]!r}, which the batch lacks "
-                    "(the still counts come from maif.envs.StillCounter: train with "
-                    "model.still_steps and demonstrations written with it)"
+                    f"the margin loss's stall rule or goal_margin reads {missing[0]!r}, which "
+                    "the batch lacks (the still counts come from maif.envs.StillCounter: train "
+                    "with model.still_steps and demonstrations written with it)"
                 )
-            rows = flat[mask].select(k.action, *dict.fromkeys([*net.in_keys, *stall_keys]))
+            rows = flat[mask].select(k.action, *dict.fromkeys([*net.in_keys, *rule_keys]))
             with self.value_network_params.to_module(net):
                 out = net(rows.exclude(k.action).clone(recurse=False))
             q = out.get(k.action_value, None)
@@ -294,7 +310,7 @@ class DemonstrationMarginLoss(LossModule):
             scal = torch.einsum("nk,nmak->nma", omega, q)  # omega^T Q(s^j, a, omega)
             expert = rows.get(k.action).to(q.dtype)  # [n, M, A] one-hot a_E
             q_expert = (scal * expert).sum(-1)  # [n, M]
-            augmented = scal + self.margin * (1.0 - expert)  # + l(a_E, a)
+            augmented = scal + self.margins(rows).to(q.dtype)[..., None] * (1.0 - expert)
             per_agent = augmented.amax(-1) - q_expert  # [n, M], >= 0
             if self.stall is not None:
                 per_agent = per_agent * self.stall_weights(rows).to(per_agent.dtype)
@@ -305,16 +321,29 @@ class DemonstrationMarginLoss(LossModule):
                 correct = correct.masked_scatter(mask[:, None].expand(N, M), hit)
         return TensorDict(j_e=j_e, demo=mask, correct=correct, batch_size=[N])
 
+    def margins(self, rows: TensorDictBase) -> torch.Tensor:
+        """``[n, M]`` margins ``l(a_E, a)`` of the agents of rows ``[n]``: ``goal_margin`` for
+        the agents on their goals, ``margin`` for the others."""
+        action = rows.get(self.tensor_keys.action)
+        margins = torch.full(action.shape[:-1], self.margin, device=action.device)
+        if self.goal_margin is not None:
+            margins[self.on_goal(rows)] = self.goal_margin
+        return margins
+
+    def on_goal(self, rows: TensorDictBase) -> torch.Tensor:
+        """``[n, M]``: the agents with no shortest-path direction at their own cell (no move
+        lowers their distance), read from observation channels 2-5."""
+        obs = rows.get(self.tensor_keys.observation)
+        c = obs.shape[-1] // 2
+        return obs[..., 2:6, c, c].sum(-1) == 0
+
     def stall_view(self, rows: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """What the stall rule reads from rows ``[n]``: ``on_goal [n, M]`` (no move lowers the
         distance), ``adjacent [n, M, M]`` (4-neighbours) and ``still [n, M]``, the arguments of
         :meth:`StallEscape.stalled`."""
         k = self.tensor_keys
-        obs = rows.get(k.observation)
-        c = obs.shape[-1] // 2
-        on_goal = obs[..., 2:6, c, c].sum(-1) == 0
         adjacent = rows.get(k.relative_position)[..., :2].abs().sum(-1) == 1
-        return on_goal, adjacent, rows.get(k.still).squeeze(-1)
+        return self.on_goal(rows), adjacent, rows.get(k.still).squeeze(-1)
 
     def stall_weights(self, rows: TensorDictBase) -> torch.Tensor:
         """``[n, M]`` weights of the agents' margin terms under ``stall`` (module docstring):

@@ -314,6 +314,10 @@ class DemoConfig:
     # waits count 0. Needs model.still_steps (the counts in the rows). null = off
     stall_patience: int | None = None
     stall_weight: float = 1.0
+    # the margin of the agents on their goals (DemonstrationMarginLoss(goal_margin=)); the
+    # teachers' seated agents always wait, so demo.margin makes every seated wait beat the
+    # moves by that much. null = demo.margin for every agent
+    goal_margin: float | None = None
 
 
 @dataclass

@@ -175,6 +175,7 @@ def make_demo_loss(value_network, demo_cfg, team_reduction=None) -> Demonstratio
         team_reduction=team_reduction,
         stall=make_escape(demo_cfg.stall_patience, name="demo.stall_patience"),
         stall_weight=demo_cfg.stall_weight,
+        goal_margin=demo_cfg.goal_margin,
     )
 
 
