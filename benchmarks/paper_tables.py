@@ -98,7 +98,11 @@ origin below its table (a run that computes every row writes the files as before
 cannot be read or does not fit its row is reported (a warning naming the file) and recomputed,
 never used. ``--no-results-cache`` computes every row and neither reads nor writes the cache;
 deleting the directory empties it. In ``--json`` a loaded row carries ``cached`` (its file and
-origin).
+origin), a computed one ``stored`` (the same for the file it was written to).
+``--import-results JSON...`` offers the rows of such dumps to an empty or partial cache: a row
+whose key's file a dump names is taken from it (and written to the cache with its origin), so
+the committed planner rows of ``benchmarks/results/full/raw_*.json`` serve a new checkpoint on
+a fresh machine while their sources and instance sets are unchanged (anything else misses).
 
 Usage::
 
@@ -558,6 +562,38 @@ class ResultsCache:
         self.directory = Path(directory)
         self.origin = dict(origin)
         self._sources: dict[tuple[str, ...], str] = {}
+        self._imported: dict[str, tuple[dict, str]] = {}
+
+    def import_records(self, records: list, source: str) -> int:
+        """Offer the rows of an earlier ``--json`` dump (``source`` names it in messages) to
+        :meth:`load`; returns how many rows name a results cache file.
+
+        A record names its file under ``cached`` (a row loaded from the cache) or ``stored``
+        (a row computed and written there). The file's name holds the hash of the row's key,
+        so a row this run asks for and finds nowhere in ``directory`` is taken from the dump
+        when its key's file has that name, and then written to ``directory`` with the origin
+        it was measured with (time, machine, revision), like any cached row. The planner rows
+        of a committed full run thus serve a new checkpoint on a machine with no cache, as
+        long as their sources (:data:`PLANNER_SOURCES`) and instance sets are unchanged:
+        those are in the key, so anything else misses.
+
+        Raises:
+            ValueError: ``records`` is not a list of objects.
+        """
+        if not isinstance(records, list) or not all(isinstance(r, dict) for r in records):
+            raise ValueError(f"{source}: not a list of row records (a paper_tables --json dump)")
+        n = 0
+        for record in records:
+            origin = record.get("cached") or record.get("stored")
+            if isinstance(origin, dict) and isinstance(origin.get("file"), str):
+                self._imported[Path(origin["file"]).name] = (record, source)
+                n += 1
+        return n
+
+    def origin_now(self) -> dict:
+        """The ``measured`` field of a row computed now: the time and :attr:`origin`."""
+        measured = {"time": datetime.now().astimezone().isoformat(timespec="seconds")}
+        return {**measured, **self.origin}
 
     def key(self, name: str, opts: dict, td, set_name: str) -> dict:
         """The key of solver ``name`` with options ``opts`` on the set ``td`` named
@@ -594,7 +630,7 @@ class ResultsCache:
         there is none or it is unusable (then with a warning naming the file)."""
         path = self.path(key)
         if not path.exists():
-            return None
+            return self._load_imported(key)
         try:
             entry = json.loads(path.read_text())
         except (OSError, ValueError) as err:
@@ -608,14 +644,43 @@ class ResultsCache:
             return None
         return entry
 
-    def store(self, key: dict, result: dict) -> Path:
+    def _load_imported(self, key: dict) -> dict | None:
+        """The entry of ``key`` made from an imported record (:meth:`import_records`), written
+        to the cache; ``None`` when none is named for it or it does not fit (with a warning)."""
+        path = self.path(key)
+        if path.name not in self._imported:
+            return None
+        record, source = self._imported[path.name]
+        summary = record.get("summary") if isinstance(record.get("summary"), dict) else {}
+        result = {
+            "rows": record.get("rows"),
+            "statuses": summary.get("statuses"),
+            "wall_s": summary.get("wall_s"),
+        }
+        if record.get("network_preference") is not None:
+            result["network_preference"] = record["network_preference"]
+        origin = record.get("cached") or record.get("stored")
+        measured = {k: v for k, v in origin.items() if k != "file"}
+        entry = {"format": RESULTS_CACHE_FORMAT, "key": key, "measured": measured}
+        entry["result"] = result
+        problem = _entry_problem(entry, key)
+        if problem is None and record.get("solver") != key["solver"]:
+            problem = f"its solver is {record.get('solver')!r}, not {key['solver']!r}"
+        if problem is not None:
+            log.warning("%s: the row for %s is unusable (%s); computing it", source, path, problem)
+            return None
+        self.store(key, result, measured)
+        log.info("imported from %s: %s", source, path.name)
+        return entry
+
+    def store(self, key: dict, result: dict, measured: dict | None = None) -> Path:
         """Write ``result`` (``rows``, ``statuses``, ``wall_s``, optionally
-        ``network_preference``) under ``key`` with the origin and the time; returns the file."""
-        measured = {"time": datetime.now().astimezone().isoformat(timespec="seconds")}
+        ``network_preference``) under ``key`` with ``measured`` (default :meth:`origin_now`:
+        the time and the origin); returns the file."""
         entry = {
             "format": RESULTS_CACHE_FORMAT,
             "key": key,
-            "measured": {**measured, **self.origin},
+            "measured": measured if measured is not None else self.origin_now(),
             "result": result,
         }
         path = self.path(key)
@@ -794,7 +859,9 @@ def evaluate(
         result = {"rows": res.rows, "statuses": dict(res.statuses), "wall_s": wall_s}
         if option is not None:
             result["network_preference"] = pref
-        cache.store(key, result)
+        measured = cache.origin_now()
+        path = cache.store(key, result, measured)
+        out["stored"] = {"file": display_path(path), **measured}
     return out
 
 
@@ -1703,6 +1770,15 @@ def main(argv: list[str] | None = None) -> int:
         help="compute every row; read and write no results cache",
     )
     p.add_argument("--json", type=Path, default=None, help="also dump every raw result here")
+    p.add_argument(
+        "--import-results",
+        type=Path,
+        nargs="+",
+        default=[],
+        metavar="JSON",
+        help="earlier --json dumps whose rows serve this run where their results cache key "
+        "matches (e.g. the committed planner rows of benchmarks/results/full/raw_*.json)",
+    )
     args = p.parse_args(argv)
     try:
         groups = parse_groups(args.groups)
@@ -1754,6 +1830,13 @@ def main(argv: list[str] | None = None) -> int:
             },
         )
     )
+    if args.import_results and args.row_cache is None:
+        p.error("--import-results needs the results cache (drop --no-results-cache)")
+    for path in args.import_results:
+        try:
+            args.row_cache.import_records(json.loads(path.read_text()), display_path(path))
+        except (OSError, ValueError) as err:
+            p.error(f"--import-results {path}: {err}")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s", stream=sys.stderr)
     args.out.mkdir(parents=True, exist_ok=True)
     records: list[dict] = []

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+from pathlib import Path
 
 import pytest
 import torch
@@ -281,3 +282,69 @@ def test_the_results_cache_must_be_a_directory(tmp_path, capsys):
     assert err.value.code == 2
     assert f"--results-cache {path} is not a directory" in capsys.readouterr().err
     assert path.read_text() == "not a directory" and not (tmp_path / "out").exists()
+
+
+def record_file(record: dict) -> str:
+    return (record.get("cached") or record["stored"])["file"]
+
+
+def test_imported_rows_serve_a_run_with_an_empty_cache(tmp_path, solved, caplog):
+    """A row of an earlier ``--json`` dump (computed, so ``stored``; or loaded, so ``cached``)
+    is taken where its key's file is asked for, keeps its origin, and is written to the new
+    cache; a row of another key is computed."""
+    td = _set(SET_A)
+    first = pt.evaluate("swarm", 1.0, td, _args(tmp_path), set_name="tiny_n2")
+    assert first["stored"]["file"].endswith(".json") and first["stored"]["machine"] == "box"
+    loaded = pt.evaluate("swarm", 1.0, td, _args(tmp_path), set_name="tiny_n2")
+    for n, record in enumerate((first, loaded)):
+        fresh = pt.ResultsCache(tmp_path / f"rc{n}", {**ORIGIN, "machine": "new"})
+        dump = json.loads(json.dumps([record], default=str))
+        assert fresh.import_records(dump, "raw.json") == 1
+        args = _args(tmp_path, row_cache=fresh)
+        with caplog.at_level(logging.INFO, logger="benchmarks.paper_tables"):
+            again = pt.evaluate("swarm", 1.0, td, args, set_name="tiny_n2")
+        assert solved == ["swarm"]  # taken from the dump, not computed
+        assert again["cached"]["machine"] == "box"  # where it was measured, not "new"
+        assert again["cached"]["time"] == first["stored"]["time"]
+        assert again["rows"] == first["rows"] and again["summary"] == first["summary"]
+        assert "imported from raw.json" in caplog.text
+        assert [p.name for p in (tmp_path / f"rc{n}").iterdir()] == [Path(record_file(first)).name]
+    pt.evaluate("swarm", 1.1, td, args, set_name="tiny_n2")
+    assert solved == ["swarm", "swarm"]
+
+
+def test_an_imported_row_that_does_not_fit_is_reported_and_computed(tmp_path, solved, caplog):
+    td = _set(SET_A)
+    first = pt.evaluate("swarm", 1.0, td, _args(tmp_path), set_name="tiny_n2")
+    broken = json.loads(json.dumps(first, default=str))
+    broken["rows"].pop()
+    fresh = pt.ResultsCache(tmp_path / "rc2", ORIGIN)
+    fresh.import_records([broken], "raw.json")
+    with caplog.at_level(logging.WARNING, logger="benchmarks.paper_tables"):
+        again = pt.evaluate("swarm", 1.0, td, _args(tmp_path, row_cache=fresh), set_name="tiny_n2")
+    assert solved == ["swarm", "swarm"] and "cached" not in again
+    (warning,) = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert "raw.json" in warning.getMessage()
+    assert "'rows' is not a list of 2 per-instance rows" in warning.getMessage()
+    with pytest.raises(ValueError, match="raw.json: not a list of row records"):
+        fresh.import_records({"rows": []}, "raw.json")
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--import-results", "MISSING"], "--import-results MISSING"),
+        (["--import-results", "DICT"], "not a list of row records"),
+        (["--import-results", "DICT", "--no-results-cache"], "drop --no-results-cache"),
+    ],
+)
+def test_import_results_errors_name_the_file(tmp_path, capsys, extra, message):
+    dump = tmp_path / "dump.json"
+    dump.write_text("{}")
+    names = {"MISSING": str(tmp_path / "missing.json"), "DICT": str(dump)}
+    argv = [names.get(a, a) for a in extra]
+    with pytest.raises(SystemExit) as err:
+        pt.main([*argv, "--out", str(tmp_path / "out"), "--results-cache", str(tmp_path / "rc")])
+    assert err.value.code == 2
+    assert message.replace("MISSING", names["MISSING"]) in capsys.readouterr().err
+    assert not (tmp_path / "out").exists() and not (tmp_path / "rc").exists()
