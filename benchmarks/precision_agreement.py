@@ -16,10 +16,10 @@ import copy
 import json
 
 import torch
-from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
+from torchrl.envs import Compose, ExplorationType, TransformedEnv, set_exploration_type
 from torchrl.envs.utils import step_mdp
 
-from maif.envs import InstanceGenerator, MAiFEnv, PreferenceTransform
+from maif.envs import InstanceGenerator, MAiFEnv, PreferenceTransform, StillCounter
 from maif.modules import make_mfq_policy, set_precision
 from maif.solvers.learned import PACKAGED_CHECKPOINT, load_policy_network
 
@@ -40,7 +40,7 @@ def agreement(
     pol16 = make_mfq_policy(bf16, exploration="greedy")
     env = TransformedEnv(
         MAiFEnv(instances=instances, batch_size=[instances.shape[0]], fov=fov, max_steps=max_steps),
-        PreferenceTransform(lam=lam),
+        Compose(PreferenceTransform(lam=lam), StillCounter()),  # the stall input, where read
     )
     n = agree = 0
     qdiff = qmax = 0.0

@@ -60,12 +60,14 @@ def greedy_stats(action_value: torch.Tensor, preference: torch.Tensor) -> dict[s
 @torch.no_grad()
 def collect_states(instances, network, preference: float, steps: int, every: int):
     """States ``[K * B]`` of a greedy rollout of ``network``: every ``every``-th of ``steps``."""
+    from torchrl.envs import TransformedEnv
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    from maif.envs import MAiFEnv
+    from maif.envs import MAiFEnv, StillCounter
     from maif.modules import make_mfq_policy
 
-    env = MAiFEnv(instances=instances, batch_size=[len(instances)])
+    # the stall counters too, for a network that reads them (model.still_steps > 0)
+    env = TransformedEnv(MAiFEnv(instances=instances, batch_size=[len(instances)]), StillCounter())
     policy = make_mfq_policy(network, exploration="greedy")
     pref = torch.tensor([preference, 1 - preference])
     td, kept = env.reset(), []

@@ -202,8 +202,18 @@ def collect_rate(
         value = builders.make_value_network(cfg.model, cfg.env.fov, precision=precision)
     policy = builders.make_policy(value, cfg.exploration)
     lv = cfg.curriculum.levels[0]
+    # a network with the stall input (model.still_steps > 0) reads the envs' stall counters
+    still = any(getattr(m, "still_steps", 0) > 0 for m in value.modules())
     col = builders.make_collector(
-        cfg.env, cfg.collector, policy, lv.map_size, lv.num_agents, 0, -1, gamma=cfg.loss.gamma
+        cfg.env,
+        cfg.collector,
+        policy,
+        lv.map_size,
+        lv.num_agents,
+        0,
+        -1,
+        gamma=cfg.loss.gamma,
+        still=still,
     )
     try:
         it = iter(col)
