@@ -65,6 +65,8 @@ def test_a_second_evaluation_loads_the_row_and_gives_the_same_record(tmp_path, s
     assert solved == ["swarm"] and first["summary"]["success_rate"] == 1.0
     assert "cached" not in first
     (name,) = _files(tmp_path)
+    stored = first.pop("stored")  # a computed row names the file it was written to
+    assert stored["file"].endswith(name) and stored["machine"] == "box"
     assert name.startswith("swarm_tiny_n2_") and name.endswith(".json")
     entry = json.loads((tmp_path / "rc" / name).read_text())
     assert entry["measured"]["machine"] == "box" and entry["measured"]["revision"] == "abc"
@@ -76,7 +78,8 @@ def test_a_second_evaluation_loads_the_row_and_gives_the_same_record(tmp_path, s
         second = pt.evaluate("swarm", 1.0, td, args, set_name="tiny_n2")
     assert solved == ["swarm"]  # loaded, not computed
     cached = second.pop("cached")
-    assert cached["time"] == entry["measured"]["time"] and cached["file"].endswith(name)
+    assert cached["time"] == entry["measured"]["time"] == stored["time"]
+    assert cached["file"] == stored["file"]
     assert second == first  # summary (wall time, CIs) and per-instance rows
     assert pt.ours_cells(second["summary"]) == pt.ours_cells(first["summary"])
     assert "cached: swarm w=1 on 2: success 1.00" in caplog.text

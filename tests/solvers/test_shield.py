@@ -329,14 +329,16 @@ def test_rollout_counts_collisions_and_the_shield_removes_them():
 
 def _reference_paths(net, inst, lam: float, beta: float | None, seed: int) -> torch.Tensor:
     """The pure policy's positions by TorchRL's own ``env.rollout`` (one instance)."""
-    from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
+    from torchrl.envs import Compose, ExplorationType, TransformedEnv, set_exploration_type
 
-    from maif.envs import MAiFEnv, PreferenceTransform
+    from maif.envs import MAiFEnv, PreferenceTransform, StillCounter
     from maif.modules import make_mfq_policy
 
     exploration = "greedy" if beta is None else "boltzmann"
     policy = make_mfq_policy(net, exploration=exploration, beta_init=beta or 1.0)
-    env = TransformedEnv(MAiFEnv(instances=inst, batch_size=[1]), PreferenceTransform(lam=lam))
+    # the stall counters too: the shipped network reads them (model.still_steps = 8)
+    transforms = Compose(PreferenceTransform(lam=lam), StillCounter())
+    env = TransformedEnv(MAiFEnv(instances=inst, batch_size=[1]), transforms)
     mode = ExplorationType.DETERMINISTIC if beta is None else ExplorationType.RANDOM
     with torch.random.fork_rng(devices=[]), set_exploration_type(mode), torch.no_grad():
         torch.manual_seed(seed)
