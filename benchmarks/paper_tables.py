@@ -562,7 +562,8 @@ class ResultsCache:
         self.directory = Path(directory)
         self.origin = dict(origin)
         self._sources: dict[tuple[str, ...], str] = {}
-        self._imported: dict[str, tuple[dict, str]] = {}
+        #: results cache file name -> (an imported record, where it was measured, its dump)
+        self._imported: dict[str, tuple[dict, dict, str]] = {}
 
     def import_records(self, records: list, source: str) -> int:
         """Offer the rows of an earlier ``--json`` dump (``source`` names it in messages) to
@@ -586,7 +587,8 @@ class ResultsCache:
         for record in records:
             origin = record.get("cached") or record.get("stored")
             if isinstance(origin, dict) and isinstance(origin.get("file"), str):
-                self._imported[Path(origin["file"]).name] = (record, source)
+                measured = {k: v for k, v in origin.items() if k != "file"}
+                self._imported[Path(origin["file"]).name] = (record, measured, source)
                 n += 1
         return n
 
@@ -630,7 +632,7 @@ class ResultsCache:
         there is none or it is unusable (then with a warning naming the file)."""
         path = self.path(key)
         if not path.exists():
-            return self._load_imported(key)
+            return self._load_imported(key, path)
         try:
             entry = json.loads(path.read_text())
         except (OSError, ValueError) as err:
@@ -644,13 +646,13 @@ class ResultsCache:
             return None
         return entry
 
-    def _load_imported(self, key: dict) -> dict | None:
-        """The entry of ``key`` made from an imported record (:meth:`import_records`), written
-        to the cache; ``None`` when none is named for it or it does not fit (with a warning)."""
-        path = self.path(key)
+    def _load_imported(self, key: dict, path: Path) -> dict | None:
+        """The entry of ``key`` (cache file ``path``) made from an imported record
+        (:meth:`import_records`), written to the cache; ``None`` when none is named for it or it
+        does not fit (with a warning)."""
         if path.name not in self._imported:
             return None
-        record, source = self._imported[path.name]
+        record, measured, source = self._imported[path.name]
         summary = record.get("summary") if isinstance(record.get("summary"), dict) else {}
         result = {
             "rows": record.get("rows"),
@@ -659,10 +661,7 @@ class ResultsCache:
         }
         if record.get("network_preference") is not None:
             result["network_preference"] = record["network_preference"]
-        origin = record.get("cached") or record.get("stored")
-        measured = {k: v for k, v in origin.items() if k != "file"}
-        entry = {"format": RESULTS_CACHE_FORMAT, "key": key, "measured": measured}
-        entry["result"] = result
+        entry = {"format": RESULTS_CACHE_FORMAT, "key": key, "measured": measured, "result": result}
         problem = _entry_problem(entry, key)
         if problem is None and record.get("solver") != key["solver"]:
             problem = f"its solver is {record.get('solver')!r}, not {key['solver']!r}"
