@@ -335,10 +335,15 @@ class EvalConfig:
     """Periodic greedy evaluation."""
 
     every: int = 20  # evaluate every N iterations (0 = never)
-    num_episodes: int = 16  # instances per evaluation (sampled at the current level)
+    num_episodes: int = 16  # instances per evaluation (sampled at the current level; 0 = none)
     preference: float = 0.5  # lam of the evaluation preference
     beta: float | None = None  # None: greedy; else the solver's Boltzmann policy at this beta
     gif_every: int = 0  # write an evaluation GIF every N evaluations (0 = never)
+    # held-out instance sets (maif generate folders), all of them at every evaluation, logged
+    # as eval/heldout/{success_rate,makespan,F_avg,MIX(0.5)} pooled and eval/heldout/NAME/...
+    instances: list[str] = field(default_factory=list)  # held-out sets, e.g. [sets/v32_m30]
+    best: str | None = None  # keep checkpoints/best.pt by an eval metric: heldout/success_rate
+    patience: int = 0  # stop after N evaluations without a new best (0 = never; needs best)
 
 
 @dataclass

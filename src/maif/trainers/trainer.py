@@ -13,6 +13,10 @@ share of demonstration rows from their own never-evicted buffer, the
 entries are summed), and ``demo.pretrain_updates`` updates on demonstrations alone precede the
 first collection.
 
+The periodic evaluation runs on instances of the current level and on fixed held-out sets
+(``eval.instances``); ``eval.best`` keeps ``checkpoints/best.pt`` by one of its metrics and
+``eval.patience`` stops a run that no longer improves it (:mod:`maif.trainers.best`).
+
 Every piece can be passed in instead of built from the config, and hooks
 (``post_collect``, ``post_update``, ``post_iteration``, ``post_eval``) receive the trainer and a
 tensordict or dict of what just happened.
@@ -33,12 +37,14 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from tqdm.auto import tqdm
 
+from maif.data.instances import load_instances
 from maif.data.trajectories import TransitionWriter, prefill_buffer
 from maif.envs import find_shaping, preference_low
 from maif.metrics import path_metrics
 from maif.modules import exploration_module, get_precision
 from maif.solvers.rollout import greedy_rollout
 from maif.trainers import builders
+from maif.trainers.best import BestTracker
 from maif.trainers.calibration import start_layouts
 from maif.trainers.checkpoint import (
     check_state_dict,
@@ -192,6 +198,8 @@ class MFCEQTrainer:
             self.demo_loss = make_demo_loss(
                 self.value_network, cfg.demo, getattr(self.loss, "team_reduction", None)
             )
+        self.heldout = _heldout_sets(cfg.eval.instances)  # name -> instances, read once
+        self.best = _best_tracker(cfg, list(self.heldout))
         if cfg.init_from and not cfg.resume:
             self.init_weights(cfg.init_from)
         if cfg.buffer.prefill_from:
@@ -448,8 +456,10 @@ class MFCEQTrainer:
                     self.logger.log_scalar(k, v, step=self.frames)
         every = self.cfg.eval.every
         if every and self.iteration % every == 0:
-            rate = self.evaluate()["eval/success_rate"]
-            promoted = self.curriculum.record_eval(rate) or promoted
+            metrics = self.evaluate()
+            if "eval/success_rate" in metrics:  # the level's own evaluation ran
+                promoted = self.curriculum.record_eval(metrics["eval/success_rate"]) or promoted
+            self._judge_best(metrics)
         if self.cfg.checkpoint_every and self.iteration % self.cfg.checkpoint_every == 0:
             self.save()
         self._call("post_iteration", stats)
@@ -526,6 +536,22 @@ class MFCEQTrainer:
         ``eval/success_rate_paper`` and ``eval/success_rate_scattered`` (each instance's
         layout read from the instance, :func:`~maif.trainers.calibration.start_layouts`)."""
         cfg = self.cfg
+        metrics, first = self._evaluate_level() if cfg.eval.num_episodes > 0 else ({}, None)
+        if self.heldout:
+            metrics.update(self._evaluate_heldout())
+        if self.logger is not None:
+            for k, v in metrics.items():
+                self.logger.log_scalar(k, v, step=self.frames)
+        n_eval = self.iteration // max(cfg.eval.every, 1)
+        if cfg.eval.gif_every and first is not None and n_eval % cfg.eval.gif_every == 0:
+            self._write_gif(*first)
+        self._call("post_eval", metrics)
+        log.info("eval at %d frames: %s", self.frames, metrics)
+        return metrics
+
+    def _evaluate_level(self) -> tuple[dict[str, float], tuple | None]:
+        """The level's sampled evaluation: its metrics, and its first instance and paths."""
+        cfg = self.cfg
         level = self.curriculum.spec
         sizes = level.team_sizes
         rows, layouts, first = [], [], None
@@ -540,25 +566,36 @@ class MFCEQTrainer:
             layouts += start_layouts(insts)
             if len(sizes) > 1:
                 metrics[f"eval/success_rate_M{M}"] = sum(r["success"] for r in part) / n
-        ok = [r for r in rows if r["success"]]
-        metrics = {"eval/success_rate": sum(r["success"] for r in rows) / len(rows), **metrics}
+        metrics = {**_summary(rows, "eval/"), **metrics}
         if len(level.layouts) > 1:
             for layout in level.layouts:
                 wins = [r["success"] for r, lay in zip(rows, layouts, strict=True) if lay == layout]
                 if wins:
                     metrics[f"eval/success_rate_{layout}"] = sum(wins) / len(wins)
-        for key in ("makespan", "F_avg", "MIX(0.5)"):
-            if ok:
-                metrics[f"eval/{key}"] = sum(r[key] for r in ok) / len(ok)
-        if self.logger is not None:
-            for k, v in metrics.items():
-                self.logger.log_scalar(k, v, step=self.frames)
-        n_eval = self.iteration // max(cfg.eval.every, 1)
-        if cfg.eval.gif_every and n_eval % cfg.eval.gif_every == 0:
-            self._write_gif(*first)
-        self._call("post_eval", metrics)
-        log.info("eval at %d frames: %s", self.frames, metrics)
-        return metrics
+        return metrics, first
+
+    def _evaluate_heldout(self) -> dict[str, float]:
+        """Every held-out set (``eval.instances``): ``eval/heldout/...`` pooled, and per set."""
+        metrics, pooled = {}, []
+        for name, insts in self.heldout.items():
+            _, rows = self._rollout_rows(insts)
+            metrics.update(_summary(rows, f"eval/heldout/{name}/"))
+            pooled += rows
+        return {**_summary(pooled, "eval/heldout/"), **metrics}
+
+    def _judge_best(self, metrics: dict[str, float]) -> None:
+        """Write ``checkpoints/best.pt`` on a new best ``eval.best``; stop after ``patience``."""
+        if self.best is None:
+            return
+        if self.best.update(metrics, self.frames):
+            self.save(self.best_path, buffer=False)
+            log.info("new best eval/%s = %.4g", self.best.metric, self.best.value)
+        elif self.best.exhausted:
+            self.request_stop(
+                f"no new best eval/{self.best.metric} in {self.best.patience} evaluations "
+                f"(the best: {self.best.value:.4g} at {self.best.frames} frames, {self.best_path})"
+            )
+            log.info("stopping: %s", self.stop_requested)
 
     def _eval_team(self, num_agents: int, num: int, seed: int):
         """``num`` evaluation rollouts with ``num_agents`` agents: instances, paths, metrics."""
@@ -574,6 +611,12 @@ class MFCEQTrainer:
             switch_step=level.switch_step,
         )
         insts = gen.sample(num)
+        paths, rows = self._rollout_rows(insts)
+        return insts, paths, rows
+
+    def _rollout_rows(self, insts) -> tuple[list, list[dict]]:
+        """The evaluation policy's paths on ``insts`` and each one's :func:`path_metrics`."""
+        cfg = self.cfg
         self.value_network.eval()
         out = greedy_rollout(
             self.value_network,
@@ -596,7 +639,7 @@ class MFCEQTrainer:
             )
             for i in range(insts.shape[0])
         ]
-        return insts, out["paths"], rows
+        return out["paths"], rows
 
     def _write_gif(self, instance, paths) -> Path:
         from maif.envs.render import replay_frames, write_gif
@@ -613,6 +656,11 @@ class MFCEQTrainer:
     @property
     def checkpoint_path(self) -> Path:
         return self.out_dir / "checkpoints" / "last.pt"
+
+    @property
+    def best_path(self) -> Path:
+        """Where ``eval.best`` keeps the best evaluation's checkpoint."""
+        return self.out_dir / "checkpoints" / "best.pt"
 
     def state_dict(self) -> dict:
         last = exploration_module(self.policy)
@@ -638,13 +686,15 @@ class MFCEQTrainer:
             "rng": rng_state(),
             # the demo rows are not saved (reloaded from demo.dataset): only their fingerprints
             "demo": self.demos.state_dict() if self.demos is not None else None,
+            "best": self.best.state_dict() if self.best is not None else None,
         }
 
-    def save(self, path: str | Path | None = None) -> Path:
-        """Write a checkpoint (default ``out_dir/checkpoints/last.pt``)."""
+    def save(self, path: str | Path | None = None, buffer: bool = True) -> Path:
+        """Write a checkpoint (default ``out_dir/checkpoints/last.pt``), with the replay buffer
+        beside it when ``buffer.checkpoint`` is set (and ``buffer`` is)."""
         path = Path(path) if path is not None else self.checkpoint_path
         write_checkpoint(self.state_dict(), path)
-        if self.cfg.buffer.checkpoint:
+        if self.cfg.buffer.checkpoint and buffer:
             folder = path.with_name(path.name + ".buffer")
             if len(self.replay_buffers) > 1:  # one sub-folder per team size
                 shutil.rmtree(folder, ignore_errors=True)
@@ -704,6 +754,14 @@ class MFCEQTrainer:
             self.demos.check_state(demo)  # the same sets, unchanged (a clear error otherwise)
         elif (demo is None) != (self.demos is None):
             log.info("%s: demonstrations %s on resume", source, "added" if demo is None else "off")
+        best = state.get("best")
+        if self.best is not None and best is not None and not self.best.load_state_dict(best):
+            log.info(
+                "%s: it kept its best by eval/%s, this run by eval/%s: the best starts afresh",
+                source,
+                best.get("metric"),
+                self.best.metric,
+            )
 
     def init_weights(self, path: str | Path) -> None:
         """Start from the online and target networks of a checkpoint (``init_from=``, fine-tuning).
@@ -769,3 +827,42 @@ class MFCEQTrainer:
                 self.replay_buffers[M] = self.replay_buffer
                 self._check_buffer_steps(folder)
         log.info("resumed from %s at iteration %d (%d frames)", path, self.iteration, self.frames)
+
+
+def _summary(rows: list[dict], prefix: str) -> dict[str, float]:
+    """Success rate over ``rows`` and the makespan, F_avg and MIX(0.5) means over the solved."""
+    ok = [r for r in rows if r["success"]]
+    out = {f"{prefix}success_rate": sum(r["success"] for r in rows) / len(rows)}
+    for key in ("makespan", "F_avg", "MIX(0.5)"):
+        if ok:
+            out[prefix + key] = sum(r[key] for r in ok) / len(ok)
+    return out
+
+
+def _heldout_sets(paths) -> dict[str, TensorDictBase]:
+    """``eval.instances`` read once: set name (its folder's) -> instances."""
+    sets: dict[str, TensorDictBase] = {}
+    for raw in paths or ():
+        name = Path(raw).name
+        if name in sets:
+            raise ValueError(
+                f"eval.instances names two sets {name!r}: the held-out metrics are keyed by the "
+                "folder name, so give each set its own"
+            )
+        insts = load_instances(raw)
+        if insts.shape[0] == 0:
+            raise ValueError(f"eval.instances: the set {str(raw)!r} holds no instances")
+        sets[name] = insts
+    return sets
+
+
+def _best_tracker(cfg: TrainConfig, heldout: list[str]) -> BestTracker | None:
+    """The :class:`BestTracker` of ``eval.best`` (``None`` without), its config checked."""
+    ev = cfg.eval
+    if ev.best is None:
+        if ev.patience:
+            raise ValueError("eval.patience counts evaluations without a new eval.best: set it")
+        return None
+    if not ev.every:
+        raise ValueError("eval.best needs evaluations: set eval.every > 0")
+    return BestTracker(ev.best, ev.patience, heldout, level_metrics=ev.num_episodes > 0)
