@@ -126,6 +126,26 @@ def test_init_from_takes_the_weights_and_starts_a_fresh_run(tmp_path):
         )
 
 
+def test_init_optimizer_takes_adams_moments_with_this_runs_lr(tmp_path):
+    first = MFCEQTrainer(smoke(tmp_path / "a", "collector.total_frames=256", "eval.every=0"))
+    first.train()
+    saved = first.optimizer.state_dict()
+    extra = [f"init_from={tmp_path / 'a'}", "optim.lr=1e-5", "eval.every=0"]
+    fresh = MFCEQTrainer(smoke(tmp_path / "b", *extra))
+    assert not fresh.optimizer.state_dict()["state"]  # Adam afresh by default
+    tuned = MFCEQTrainer(smoke(tmp_path / "c", *extra, "init_optimizer=true"))
+    state = tuned.optimizer.state_dict()
+    assert state["param_groups"][0]["lr"] == 1e-5 != saved["param_groups"][0]["lr"]
+    assert state["state"].keys() == saved["state"].keys()
+    for k, moments in saved["state"].items():
+        for name, value in moments.items():
+            assert torch.equal(state["state"][k][name], value), (k, name)
+    assert tuned.frames == tuned.updates == 0  # still a fresh run
+    # a checkpoint whose network lacks the stall input has no moments for it
+    with pytest.raises(ValueError, match="init_optimizer=true, but .* no stall input"):
+        MFCEQTrainer(smoke(tmp_path / "d", *extra, "init_optimizer=true", "model.still_steps=4"))
+
+
 def test_resume_with_another_exploration_kind_restarts_its_schedule(tmp_path, caplog):
     run = tmp_path / "run"
     first = MFCEQTrainer(smoke(run, "collector.total_frames=128", "eval.every=0")).train()

@@ -365,6 +365,9 @@ class TrainConfig:
     resume: str | None = None  # a checkpoint file or run directory to resume from
     # (counters, optimizer, schedules and curriculum start anew; ignored by resume=)
     init_from: str | None = None  # fine-tune: a checkpoint whose online + target nets start the run
+    # init_from also takes the optimizer's state (Adam's moments; lr and weight decay stay this
+    # run's): a fresh Adam's first ~1000 steps move every weight ~lr, 10-50x a trained one's
+    init_optimizer: bool = False
     seed: int = 0  # seeds torch, the instance generators and the preferences
     # learner device: the network, the loss and its updates (the envs and the collectors'
     # policy stay on the CPU; torchrl's policy_device copies a CUDA learner's weights there)

@@ -766,10 +766,11 @@ class MFCEQTrainer:
     def init_weights(self, path: str | Path) -> None:
         """Start from the online and target networks of a checkpoint (``init_from=``, fine-tuning).
 
-        Only the weights are taken: the optimizer, the schedules (exploration, homotopy), the
-        curriculum and the counters stay those of this fresh run, so a fine-tune runs its own
-        config from its first iteration. Raises ``ValueError`` naming the mismatching parameters
-        when the checkpoint's model config differs from ``cfg.model``.
+        Only the weights are taken, and with ``init_optimizer`` Adam's moments: the schedules
+        (exploration, homotopy), the curriculum, the counters, the lr and the weight decay stay
+        those of this fresh run, so a fine-tune runs its own config from its first iteration.
+        Raises ``ValueError`` naming the mismatching parameters when the checkpoint's model
+        config differs from ``cfg.model``.
         """
         path, state = read_resumable(path)
         source = f"init_from checkpoint {str(path)!r}"
@@ -778,7 +779,8 @@ class MFCEQTrainer:
             "same config without the stall input when model.still_steps > 0."
         )
         saved = (state.get("config") or {}).get("model") or {}
-        if self.cfg.model.still_steps > 0 and not saved.get("still_steps", 0):
+        add_still = self.cfg.model.still_steps > 0 and not saved.get("still_steps", 0)
+        if add_still:
             state = with_still_input(state)
             log.info(
                 "%s: the stall input added (model.still_steps=%d, zero weights: the same Q "
@@ -793,6 +795,29 @@ class MFCEQTrainer:
         self.loss.load_state_dict(own)
         self.value_network.load_state_dict(state["policy_network"])
         log.info("initialised the online and target networks from %s", path)
+        if self.cfg.init_optimizer:
+            self._init_optimizer(state, source, added_still_input=add_still)
+
+    def _init_optimizer(self, state: dict, source: str, added_still_input: bool) -> None:
+        """Adam's moments from ``state`` (``init_optimizer``); this run's lr and weight decay."""
+        if added_still_input:
+            raise ValueError(
+                f"{source}: init_optimizer=true, but the checkpoint's network has no stall input "
+                "(model.still_steps) and its optimizer state no moments for it: drop "
+                "init_optimizer or model.still_steps"
+            )
+        if "optimizer" not in state:
+            raise ValueError(f"{source} holds no optimizer state for init_optimizer=true")
+        try:
+            self.optimizer.load_state_dict(state["optimizer"])
+        except (ValueError, KeyError, RuntimeError) as err:
+            raise ValueError(
+                f"{source}: its optimizer state does not fit this run's optimizer ({err}); "
+                "drop init_optimizer=true to start Adam afresh"
+            ) from None
+        for group in self.optimizer.param_groups:  # load_state_dict restored the saved ones
+            group["lr"], group["weight_decay"] = self.cfg.optim.lr, self.cfg.optim.weight_decay
+        log.info("took the optimizer state of %s (lr %g)", source, self.cfg.optim.lr)
 
     def _check_buffer_steps(self, source: Path) -> None:
         """A loaded buffer's rows must be of this run's ``loss.n_step`` kind (one-step or not)."""
