@@ -3,7 +3,9 @@
 ``maif train ... logger.backend=csv`` (the default) writes one CSV per metric under
 ``OUT_DIR/logs/<experiment>/scalars/<namespace>/<metric>.csv`` (rows ``frames,value``). This
 script plots the training success rate (behaviour policy), the greedy evaluation success rate,
-the curriculum level, the loss terms and the exploration rate against env frames. Given several
+the curriculum level, the loss terms and the exploration rate against env frames, and the
+held-out sets of ``eval.instances`` (``eval/heldout/...``, nested one folder deeper) when the
+run has them. Given several
 run directories it compares them instead: one panel per metric of ``--metrics`` (default
 :data:`COMPARE_METRICS`), one line per run, labelled by ``--labels`` or the directory names.
 
@@ -18,29 +20,35 @@ from __future__ import annotations
 
 import argparse
 import csv
+import fnmatch
 import logging
 from pathlib import Path
 
 log = logging.getLogger("benchmarks.learning_curves")
 
+#: One panel per entry; a key may be an ``fnmatch`` pattern. A panel whose keys match nothing
+#: the run logged is left out.
 PANELS = (
-    ("success rate", ("train/success_rate", "eval/success_rate")),
+    ("success rate", ("train/success_rate", "eval/success_rate", "eval/heldout/success_rate")),
+    ("held-out sets: success rate", ("eval/heldout/*/success_rate",)),
     ("curriculum level", ("train/level",)),
     ("loss", ("train/l_a", "train/l_b")),
     ("exploration / zeta", ("train/exploration", "train/zeta")),
     ("eval makespan / F_avg", ("eval/makespan", "eval/F_avg")),
+    ("held-out makespan / F_avg", ("eval/heldout/makespan", "eval/heldout/F_avg")),
 )
 #: The metrics a comparison of several runs plots by default, one panel each.
 COMPARE_METRICS = ("train/success_rate", "eval/success_rate", "train/l_a", "train/grad_norm")
 
 
 def read_scalars(run_dir: str | Path) -> dict[str, tuple[list[float], list[float]]]:
-    """``{"namespace/metric": (frames, values)}`` of every CSV scalar under a run directory.
+    """``{"namespace/metric": (frames, values)}`` of every CSV scalar under a run directory
+    (``namespace/group/metric`` for the nested ones, e.g. ``eval/heldout/v32_m30/success_rate``).
 
     Raises:
         ValueError: the directory holds no ``scalars/`` CSV files.
     """
-    files = sorted(Path(run_dir).glob("logs/*/scalars/*/*.csv"))
+    files = sorted(Path(run_dir).glob("logs/*/scalars/*/**/*.csv"))
     if not files:
         raise ValueError(f"no CSV scalars under {str(run_dir)!r}/logs/*/scalars/")
     out = {}
@@ -51,7 +59,8 @@ def read_scalars(run_dir: str | Path) -> dict[str, tuple[list[float], list[float
                 if len(row) == 2:
                     xs.append(float(row[0]))
                     ys.append(float(row[1]))
-        out[f"{f.parent.name}/{f.stem}"] = (xs, ys)
+        scalars = next(p for p in f.parents if p.name == "scalars")
+        out[f.relative_to(scalars).with_suffix("").as_posix()] = (xs, ys)
     return out
 
 
@@ -65,6 +74,11 @@ def _smooth(ys: list[float], k: int) -> list[float]:
             acc -= ys[i - k]
         out.append(acc / min(i + 1, k))
     return out
+
+
+def _matching(scalars: dict, patterns: tuple[str, ...]) -> list[str]:
+    """The logged keys of ``scalars`` that ``patterns`` (names or ``fnmatch`` patterns) match."""
+    return [key for pattern in patterns for key in sorted(fnmatch.filter(scalars, pattern))]
 
 
 def _save(fig, axes, out: str | Path) -> Path:
@@ -88,17 +102,20 @@ def plot(run_dir: str | Path, out: str | Path, smooth: int = 10) -> Path:
     import matplotlib.pyplot as plt
 
     scalars = read_scalars(run_dir)
-    fig, axes = plt.subplots(len(PANELS), 1, figsize=(8, 2.4 * len(PANELS)), sharex=True)
-    for ax, (title, keys) in zip(axes, PANELS, strict=True):
+    panels = [(title, _matching(scalars, keys)) for title, keys in PANELS]
+    panels = [(title, keys) for title, keys in panels if keys]
+    if not panels:
+        raise ValueError(f"{str(run_dir)!r} logged none of the plotted metrics: {sorted(scalars)}")
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 2.4 * len(panels)), sharex=True)
+    axes = [axes] if len(panels) == 1 else list(axes)
+    for ax, (title, keys) in zip(axes, panels, strict=True):
         for key in keys:
-            if key in scalars:
-                xs, ys = scalars[key]
-                k = 1 if key.startswith("eval/") or key == "train/level" else smooth
-                ax.plot(xs, _smooth(ys, k), label=key)
+            xs, ys = scalars[key]
+            k = 1 if key.startswith("eval/") or key == "train/level" else smooth
+            ax.plot(xs, _smooth(ys, k), label=key)
         ax.set_title(title, fontsize=9)
         ax.grid(alpha=0.3)
-        if ax.lines:
-            ax.legend(fontsize=7)
+        ax.legend(fontsize=7)
     return _save(fig, axes, out)
 
 
