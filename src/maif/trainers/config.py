@@ -366,7 +366,7 @@ class TrainConfig:
     # (counters, optimizer, schedules and curriculum start anew; ignored by resume=)
     init_from: str | None = None  # fine-tune: a checkpoint whose online + target nets start the run
     # init_from also takes the optimizer's state (Adam's moments; lr and weight decay stay this
-    # run's): a fresh Adam's first ~1000 steps move every weight ~lr, 10-50x a trained one's
+    # run's), so a fine-tune continues the optimisation instead of starting Adam afresh
     init_optimizer: bool = False
     seed: int = 0  # seeds torch, the instance generators and the preferences
     # learner device: the network, the loss and its updates (the envs and the collectors'
