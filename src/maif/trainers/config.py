@@ -365,9 +365,8 @@ class TrainConfig:
     resume: str | None = None  # a checkpoint file or run directory to resume from
     # (counters, optimizer, schedules and curriculum start anew; ignored by resume=)
     init_from: str | None = None  # fine-tune: a checkpoint whose online + target nets start the run
-    # init_from also takes the optimizer's state (Adam's moments; lr and weight decay stay this
-    # run's), so a fine-tune continues the optimisation instead of starting Adam afresh
-    init_optimizer: bool = False
+    # so that a fine-tune continues the optimisation instead of starting Adam afresh
+    init_optimizer: bool = False  # init_from also takes Adam's moments (lr, decay: this run's)
     seed: int = 0  # seeds torch, the instance generators and the preferences
     # learner device: the network, the loss and its updates (the envs and the collectors'
     # policy stay on the CPU; torchrl's policy_device copies a CUDA learner's weights there)
