@@ -38,6 +38,7 @@ from torchrl.collectors import Collector
 from tqdm.auto import tqdm
 
 from maif.data.instances import load_instances
+from maif.data.solutions import summarize
 from maif.data.trajectories import TransitionWriter, prefill_buffer
 from maif.envs import find_shaping, preference_low
 from maif.metrics import path_metrics
@@ -855,13 +856,11 @@ class MFCEQTrainer:
 
 
 def _summary(rows: list[dict], prefix: str) -> dict[str, float]:
-    """Success rate over ``rows`` and the makespan, F_avg and MIX(0.5) means over the solved."""
-    ok = [r for r in rows if r["success"]]
-    out = {f"{prefix}success_rate": sum(r["success"] for r in rows) / len(rows)}
-    for key in ("makespan", "F_avg", "MIX(0.5)"):
-        if ok:
-            out[prefix + key] = sum(r[key] for r in ok) / len(ok)
-    return out
+    """:func:`~maif.data.solutions.summarize`'s success rate over ``rows`` and its makespan,
+    F_avg and MIX(0.5) means over the solved (absent when none was), keyed ``prefix + name``."""
+    summary = summarize(rows)
+    keys = ("success_rate", "makespan", "F_avg", "MIX(0.5)")
+    return {prefix + k: summary[k] for k in keys if summary[k] is not None}
 
 
 def _heldout_sets(paths) -> dict[str, TensorDictBase]:
