@@ -29,7 +29,7 @@ from torchrl.data import (
     TensorDictReplayBuffer,
 )
 from torchrl.envs import EnvBase, TransformedEnv
-from torchrl.objectives import SoftUpdate
+from torchrl.objectives import HardUpdate, SoftUpdate
 
 from maif.envs import (
     InstanceGenerator,
@@ -374,9 +374,30 @@ def make_homotopy(loss_module: EnvelopeMeanFieldLoss, loss: LossConfig) -> Homot
     )
 
 
-def make_target_updater(loss_module: EnvelopeMeanFieldLoss, loss: LossConfig) -> SoftUpdate:
-    """Polyak averaging of the target parameters (paper Algorithm 1)."""
-    return SoftUpdate(loss_module, tau=loss.target_tau)
+def make_target_updater(
+    loss_module: EnvelopeMeanFieldLoss, loss: LossConfig, updates: int = 0
+) -> SoftUpdate | HardUpdate:
+    """The target network's updater, stepped once per update.
+
+    ``loss.target_update="soft"``: Polyak averaging with ``loss.target_tau`` (paper Algorithm 1).
+    ``"hard"``: the target parameters are copied from the online ones after every
+    ``loss.target_period`` updates (DQN's periodic copy), counted from the run's ``updates`` so
+    that a resumed run copies on the same updates as an unbroken one.
+    """
+    if loss.target_update == "soft":
+        if not 0.0 < loss.target_tau <= 1.0:
+            raise ValueError(f"loss.target_tau must lie in (0, 1], got {loss.target_tau}")
+        return SoftUpdate(loss_module, tau=loss.target_tau)
+    if loss.target_update == "hard":
+        period = loss.target_period
+        if isinstance(period, bool) or not isinstance(period, int) or period < 1:
+            raise ValueError(f"loss.target_period must be an int >= 1, got {period!r}")
+        # torchrl's HardUpdate copies on the step its counter reaches the interval and then
+        # restarts from 0: an interval of period - 1 copies every period steps
+        updater = HardUpdate(loss_module, value_network_update_interval=period - 1)
+        updater.counter = updates % period
+        return updater
+    raise ValueError(f"loss.target_update must be 'soft' or 'hard', got {loss.target_update!r}")
 
 
 def make_optimizer(loss_module: EnvelopeMeanFieldLoss, optim: OptimConfig):

@@ -241,7 +241,9 @@ class LossConfig:
     homotopy_updates: int = 20_000  # updates for zeta to go 0 -> 1
     homotopy_kind: str = "linear"  # linear | exponential | cosine
     homotopy_end: float = 1.0  # final zeta (paper: 1; DST evidence is stabler at 0.5)
-    target_tau: float = 0.005  # SoftUpdate: target <- tau * online + (1 - tau) * target
+    target_update: str = "soft"  # soft (SoftUpdate, every update) | hard (HardUpdate)
+    target_tau: float = 0.005  # soft: target <- tau * online + (1 - tau) * target
+    target_period: int = 1_000  # hard: copy the online net into the target every this many updates
     n_step: int = 1  # n-step TD targets (NStepReturns before the buffer); 1 = one-step TD
     # per-objective upper bound of an agent's return, clipped in the envelope target; null =
     # unbounded. [null, 0.0]: the formation reward -F^i is never positive, so Q2 <= 0

@@ -35,6 +35,7 @@ import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
+from torchrl.objectives import HardUpdate
 from tqdm.auto import tqdm
 
 from maif.data.instances import load_instances
@@ -747,6 +748,8 @@ class MFCEQTrainer:
         self.curriculum.load_state_dict(state["curriculum"])
         c = state["counters"]
         self.iteration, self.frames, self.updates = c["iteration"], c["frames"], c["updates"]
+        if self.cfg.loss.target_update == "hard" and isinstance(self.target_updater, HardUpdate):
+            self.target_updater.counter = self.updates % self.cfg.loss.target_period
         self._collectors_built = c.get("collectors_built", 0)
         self._resumed_agents = c.get("last_team_size")
         set_rng_state(state["rng"])
