@@ -17,6 +17,7 @@ from maif.trainers.calibration import (
     analytic_network_preference,
     calibrate_main,
     calibration_of,
+    instance_settings,
     start_layouts,
 )
 from maif.trainers.checkpoint import read_checkpoint, write_checkpoint
@@ -198,3 +199,72 @@ def test_maif_calibrate_layout_keeps_the_other_tables(tmp_path):
         )
     with pytest.raises(ValueError, match="layout must be one of paper, scattered"):
         calibrate_main([f"instances={paper}", "layout=random", f"out={tmp_path / 'y.pt'}"])
+
+
+def test_instance_settings_and_the_settings_own_table():
+    paper = InstanceGenerator(10, 3, 3, seed=0).sample(2)
+    scattered = InstanceGenerator(10, num_agents=3, seed=0, layout="scattered").sample(1)
+    assert instance_settings(torch.cat([paper, scattered])) == [
+        "10x10/3/paper",
+        "10x10/3/paper",
+        "10x10/3/scattered",
+    ]
+    general, own = _table().to_dict(), _table(preferences=(0.1, 0.2, 0.3, 0.4)).to_dict()
+    state = {"calibration": general, "calibration_by_setting": {"10x10/3/paper": own}}
+    assert calibration_of(state, "paper", "10x10/3/paper").preferences == (0.1, 0.2, 0.3, 0.4)
+    assert calibration_of(state, "paper", "12x12/3/paper") == _table()  # not this setting's
+    assert calibration_of(state, "paper") == _table()
+    for bad in ({"10x10/3": own}, {"10x10/3/dense": own}, [own]):
+        with pytest.raises(ValueError, match="malformed 'calibration_by_setting'.*'HxW/M/layout'"):
+            calibration_of({"calibration": general, "calibration_by_setting": bad}, setting="x")
+
+
+def test_the_solver_runs_a_setting_at_its_own_tables_preference(tmp_path):
+    state = read_checkpoint(PACKAGED_CHECKPOINT)
+    state.pop("maif_checkpoint")
+    state.pop("calibration_by_layout", None)
+    state["calibration"] = _table().to_dict()  # picks 0.9 for MIX(0.5)
+    cheap = _table(success_rate=(1.0,) * 4, makespan=(10.0, 60.0, 55.0, 50.0))  # picks 0.3
+    state["calibration_by_setting"] = {"10x10/3/paper": cheap.to_dict()}
+    ck = str(write_checkpoint(state, tmp_path / "setting.pt"))
+    solver = make_solver("mfceq", checkpoint=ck, mix_lambda=0.5, max_steps=24)
+    assert solver.setting_preferences == {"10x10/3/paper": (0.3, "calibrated for 10x10/3/paper")}
+    paper = InstanceGenerator(10, 3, 3, seed=1).sample(2)
+    scattered = InstanceGenerator(10, num_agents=3, seed=1, layout="scattered").sample(1)
+    assert solver.network_preferences(torch.cat([paper, scattered])) == [0.3, 0.3, 0.9]
+    other = InstanceGenerator(12, 3, 3, seed=1).sample(2)  # another map size: the general table
+    assert solver.network_preferences(other) == [0.9, 0.9]
+    four = InstanceGenerator(10, 3, 4, seed=1).sample(1)  # another team size
+    assert solver.network_preferences(four) == [0.9]
+    # the raw preference ignores every table
+    raw = make_solver("mfceq", checkpoint=ck, preference=0.6, max_steps=24)
+    assert raw.network_preferences(paper) == [0.6, 0.6]
+    plans = solver.solve_set(paper)
+    want = make_solver("mfceq", checkpoint=ck, preference=0.3, max_steps=24).solve_set(paper)
+    for got, exp in zip(plans, want, strict=True):
+        assert got.status == exp.status
+        if exp.paths is not None:
+            assert (got.paths == exp.paths).all()
+
+
+def test_maif_calibrate_setting_keeps_the_other_tables(tmp_path):
+    paper, mixed = tmp_path / "paper", tmp_path / "mixed"
+    save_instances(InstanceGenerator(8, 2, 2, seed=0).sample(2), paper)
+    scattered = InstanceGenerator(8, num_agents=2, seed=0, layout="scattered").sample(1)
+    save_instances(torch.cat([InstanceGenerator(8, 2, 2, seed=0).sample(1), scattered]), mixed)
+    common = ["preferences=[0.2,0.9]", "beta=null"]
+    out = tmp_path / "setting.pt"
+    argv = [f"instances={paper}", "setting=true", f"out={out}", *common]
+    assert calibrate_main(argv) == 0
+    state, shipped = read_checkpoint(out), read_checkpoint(PACKAGED_CHECKPOINT)
+    assert state["calibration"] == shipped["calibration"]  # the general table is kept
+    assert state.get("calibration_by_layout") == shipped.get("calibration_by_layout")
+    (key,) = state["calibration_by_setting"]
+    assert key == "8x8/2/paper"
+    assert tuple(state["calibration_by_setting"][key]["preferences"]) == (0.2, 0.9)
+    with pytest.raises(ValueError, match=r"instance 1 of .* is of '8x8/2/scattered', instance 0"):
+        calibrate_main([f"instances={mixed}", "setting=true", f"out={tmp_path / 'x.pt'}"])
+    with pytest.raises(ValueError, match="give layout=... or setting=true, not both"):
+        calibrate_main([f"instances={paper}", "setting=true", "layout=paper", "out=y.pt"])
+    with pytest.raises(ValueError, match="setting must be true or false, got 'yes'"):
+        calibrate_main([f"instances={paper}", "setting=yes", "out=y.pt"])

@@ -95,12 +95,14 @@ def load_policy_network(checkpoint: str | Path, device: str = "cpu"):
     return net.to(device).eval(), int(fov)
 
 
-def _preferences_for(checkpoint: str, mix_lambda: float) -> dict:
-    """``{layout: (network preference, rule)}`` for ``MIX(mix_lambda)``, with the general
-    choice under ``None``: each layout's own table, else the general one, else the analytic map.
+def _preferences_for(checkpoint: str, mix_lambda: float) -> tuple[dict, dict]:
+    """For ``MIX(mix_lambda)``: ``{layout: (network preference, rule)}``, with the general
+    choice under ``None`` (each layout's own table, else the general one, else the analytic
+    map), and ``{setting: (network preference, rule)}`` of the per-setting tables.
     """
     from maif.trainers.calibration import (
         CALIBRATION_LAYOUTS,
+        SETTING_TABLES_KEY,
         analytic_network_preference,
         calibration_of,
     )
@@ -108,16 +110,23 @@ def _preferences_for(checkpoint: str, mix_lambda: float) -> dict:
 
     state = read_checkpoint(checkpoint)
     general = calibration_of(state)
-    out = {}
+    layouts = {}
     for layout in (None, *CALIBRATION_LAYOUTS):
         table = calibration_of(state, layout)
         if table is None:
-            out[layout] = (analytic_network_preference(mix_lambda), "analytic")
+            layouts[layout] = (analytic_network_preference(mix_lambda), "analytic")
         else:
             own = layout is not None and table != general
             rule = f"calibrated for the {layout} layout" if own else "calibrated"
-            out[layout] = (table.network_preference(mix_lambda), rule)
-    return out
+            layouts[layout] = (table.network_preference(mix_lambda), rule)
+    settings = {
+        key: (
+            calibration_of(state, setting=key).network_preference(mix_lambda),
+            f"calibrated for {key}",
+        )
+        for key in sorted(state.get(SETTING_TABLES_KEY) or {})
+    }
+    return layouts, settings
 
 
 class MFCEQSolver:
@@ -133,7 +142,9 @@ class MFCEQSolver:
             general choice is logged and kept as ``preference`` / ``preference_rule``. Where
             the checkpoint carries a table for a start layout (``maif calibrate layout=...``),
             each instance of that layout runs at its table's choice instead
-            (:meth:`network_preferences`; ``layout_preferences`` holds them).
+            (:meth:`network_preferences`; ``layout_preferences`` holds them), and each
+            instance of a setting with a table of its own (``maif calibrate setting=true``) at
+            that table's (``setting_preferences``).
         beta: the paper's Boltzmann policy ``softmax(beta * omega^T Q)`` (default 50: greedy
             but for near-ties, which it breaks at random, seeded); ``None`` for the greedy
             policy.
@@ -203,8 +214,10 @@ class MFCEQSolver:
         self.preference_rule = "given"
         #: ``{start layout: (network preference, rule)}`` (maif.trainers.calibration)
         self.layout_preferences: dict[str, tuple[float, str]] = {}
+        #: ``{"HxW/M/layout": (network preference, rule)}`` (maif.trainers.calibration)
+        self.setting_preferences: dict[str, tuple[float, str]] = {}
         if self.mix_lambda is not None:
-            chosen = _preferences_for(self.checkpoint, self.mix_lambda)
+            chosen, self.setting_preferences = _preferences_for(self.checkpoint, self.mix_lambda)
             self.preference, self.preference_rule = chosen.pop(None)
             self.layout_preferences = chosen
             logger.info(
@@ -216,12 +229,17 @@ class MFCEQSolver:
                     f"; {layout} instances: {lam:g} ({rule} rule)"
                     for layout, (lam, rule) in chosen.items()
                     if rule != self.preference_rule
+                )
+                + "".join(
+                    f"; {key} instances: {lam:g}"
+                    for key, (lam, _) in self.setting_preferences.items()
                 ),
             )
 
     def network_preferences(self, instances: TensorDictBase) -> list[float]:
-        """The network preference each instance of a set runs at: its start layout's
-        (``layout_preferences``), else ``preference``.
+        """The network preference each instance of a set runs at: its setting's
+        (``setting_preferences``), else its start layout's (``layout_preferences``), else
+        ``preference``.
 
         Example:
             >>> from maif.envs import InstanceGenerator
@@ -229,12 +247,17 @@ class MFCEQSolver:
             ...     InstanceGenerator(12, 3, 3, seed=0).sample(2))
             [0.8, 0.8]
         """
-        lams = {lam for lam, _ in self.layout_preferences.values()}
-        if lams <= {self.preference}:  # no layout tables, or none that differs
+        tables = [*self.layout_preferences.values(), *self.setting_preferences.values()]
+        if {lam for lam, _ in tables} <= {self.preference}:  # none that differs
             return [self.preference] * instances.shape[0]
-        from maif.trainers.calibration import start_layouts
+        from maif.trainers.calibration import instance_settings, start_layouts
 
-        return [self.layout_preferences[layout][0] for layout in start_layouts(instances)]
+        return [
+            self.setting_preferences.get(key, self.layout_preferences[layout])[0]
+            for key, layout in zip(
+                instance_settings(instances), start_layouts(instances), strict=True
+            )
+        ]
 
     def solve_set(self, instances: TensorDictBase) -> list[Plan]:
         """One :class:`~maif.solvers.protocol.Plan` per instance (``"failed"`` where the

@@ -27,6 +27,14 @@ one kind misplaces the other. :func:`start_layouts` tells the two apart from the
 instance must be of it) beside the checkpoint's others, and the solver then runs each instance at
 the preference of its layout's table, falling back to the general table, then to the analytic map.
 
+**Per setting.** The team size and the map matter as well: on 64x64 maps with 30 agents the
+shipped model solves 0.72 of a validation set at ``lam = 0.7`` but 0.62 at the ``0.65`` its
+32x32 / 10 table picks (benchmarks/README.md, seventeenth session). ``maif calibrate ...
+setting=true`` stores the table under the validation set's setting (:func:`instance_settings`:
+map size, team size and start layout, e.g. ``"64x64/30/paper"``), and the solver runs each
+instance of that exact setting at its table's choice before it looks at the layout's and the
+general tables.
+
 Example:
     >>> from maif.trainers.calibration import PreferenceCalibration, analytic_network_preference
     >>> round(analytic_network_preference(0.5), 3)
@@ -59,6 +67,7 @@ __all__ = [
     "calibrate_preferences",
     "calibrate_main",
     "calibration_of",
+    "instance_settings",
     "start_layouts",
     "HELP",
 ]
@@ -78,6 +87,9 @@ CALIBRATION_LAYOUTS = ("paper", "scattered")
 #: general one).
 LAYOUT_TABLES_KEY = "calibration_by_layout"
 
+#: The checkpoint key of the per-setting tables (``{"HxW/M/layout": table}``).
+SETTING_TABLES_KEY = "calibration_by_setting"
+
 
 def start_layouts(instances: TensorDictBase) -> list[str]:
     """Each instance's start layout: ``"paper"`` where the agents start in the goal formation
@@ -94,6 +106,20 @@ def start_layouts(instances: TensorDictBase) -> list[str]:
     offsets = instances["goals"] - instances["starts"]  # [N, M, 2]
     same = (offsets == offsets[:, :1]).all(-1).all(-1)
     return ["paper" if s else "scattered" for s in same.tolist()]
+
+
+def instance_settings(instances: TensorDictBase) -> list[str]:
+    """Each instance's setting, the key of a per-setting calibration table:
+    ``"HxW/M/layout"`` (map height and width, team size, :func:`start_layouts`).
+
+    Example:
+        >>> from maif.envs import InstanceGenerator
+        >>> instance_settings(InstanceGenerator(12, 3, 3, seed=0).sample(2))
+        ['12x12/3/paper', '12x12/3/paper']
+    """
+    H, W = instances["grid"].shape[-2:]
+    M = instances["starts"].shape[-2]
+    return [f"{H}x{W}/{M}/{layout}" for layout in start_layouts(instances)]
 
 
 def _check_mix_lambda(mix_lambda: float) -> float:
@@ -314,9 +340,33 @@ def _layout_tables(state: dict) -> dict:
     return tables
 
 
-def calibration_of(state: dict, layout: str | None = None) -> PreferenceCalibration | None:
-    """The table a checkpoint's state holds for instances of ``layout``: the layout's own
-    (``maif calibrate layout=...``), else the general one; ``None`` without either.
+def _setting_tables(state: dict) -> dict:
+    tables = state.get(SETTING_TABLES_KEY) or {}
+    bad = (
+        [type(tables).__name__]
+        if not isinstance(tables, dict)
+        else [
+            k
+            for k in tables
+            if not isinstance(k, str)
+            or len(k.split("/")) != 3
+            or k.split("/")[2] not in CALIBRATION_LAYOUTS
+        ]
+    )
+    if bad:
+        raise ValueError(
+            f"malformed {SETTING_TABLES_KEY!r} in the checkpoint: expected a dict keyed by "
+            f"'HxW/M/layout' (e.g. '64x64/30/paper'), got {bad[:3]}"
+        )
+    return tables
+
+
+def calibration_of(
+    state: dict, layout: str | None = None, setting: str | None = None
+) -> PreferenceCalibration | None:
+    """The table a checkpoint's state holds for instances of ``setting`` (the setting's own,
+    ``maif calibrate setting=true``) or ``layout`` (the layout's own, ``maif calibrate
+    layout=...``), else the general one; ``None`` without any.
 
     Example:
         >>> table = PreferenceCalibration((0.9,), (1.0,), (50.0,), (3.0,), 8).to_dict()
@@ -326,7 +376,14 @@ def calibration_of(state: dict, layout: str | None = None) -> PreferenceCalibrat
         ((0.8,), (0.9,))
         >>> calibration_of(state, "paper").preferences  # no table of its own: the general one
         (0.9,)
+        >>> state["calibration_by_setting"] = {"64x64/30/paper": {**table, "preferences": [0.7]}}
+        >>> calibration_of(state, "paper", "64x64/30/paper").preferences
+        (0.7,)
     """
+    if setting is not None:
+        data = _setting_tables(state).get(setting)
+        if data is not None:
+            return PreferenceCalibration.from_dict(data)
     if layout is not None:
         data = _layout_tables(state).get(_check_layout(layout))
         if data is not None:
@@ -339,7 +396,8 @@ def HELP():  # noqa: N802 - the command's help, as maif.cli reads it
     from maif.cli import REQUIRED, CommandHelp
 
     return CommandHelp(
-        usage="calibrate [checkpoint=IN] instances=DIR out=OUT.pt [layout=L] [key=value ...]",
+        usage="calibrate [checkpoint=IN] instances=DIR out=OUT.pt [layout=L | setting=true] "
+        "[key=value ...]",
         purpose="Run a checkpoint's policy on a validation set at a grid of network preferences "
         "and write a copy of the checkpoint that carries the table (success, makespan, F_avg per "
         "preference); maif evaluate solver=mfceq solver.mix_lambda=MU then runs the preference "
@@ -356,6 +414,13 @@ def HELP():  # noqa: N802 - the command's help, as maif.cli reads it
                 "runs each instance at its layout's table, else the general one); every "
                 "validation instance must be of it",
             ),
+            (
+                "setting",
+                False,
+                "true: a table for instances of the validation set's setting only (map size, "
+                "team size and start layout, e.g. 64x64/30/paper; the solver runs each instance "
+                "of it at this table's choice before the layout's and the general tables)",
+            ),
             ("beta", 50, "Boltzmann inverse temperature of the execution (null: greedy)"),
             ("seed", 0, "seed of the Boltzmann sampling"),
             ("overwrite", False, "replace an existing out"),
@@ -364,16 +429,19 @@ def HELP():  # noqa: N802 - the command's help, as maif.cli reads it
             "maif calibrate instances=sets/val out=runs/calibrated.pt preferences=[0.5,0.9,1.0]",
             "maif calibrate checkpoint=runs/calibrated.pt instances=sets/valsc layout=scattered "
             "out=runs/calibrated2.pt",
+            "maif calibrate checkpoint=runs/calibrated2.pt instances=sets/v64_m30 setting=true "
+            "out=runs/calibrated3.pt",
         ],
     )
 
 
 def calibrate_main(argv: Sequence[str]) -> int:
     """``maif calibrate [checkpoint=IN] instances=DIR out=OUT.pt [preferences=0,0.1,...]
-    [layout=paper|scattered] [beta=50|null] [seed=0] [overwrite=true]``: measure a preference
-    table on a validation set and write a copy of the checkpoint that carries it
-    (``solver.mix_lambda`` then uses it); with ``layout`` the table is that layout's, kept
-    beside the checkpoint's other tables.
+    [layout=paper|scattered | setting=true] [beta=50|null] [seed=0] [overwrite=true]``: measure
+    a preference table on a validation set and write a copy of the checkpoint that carries it
+    (``solver.mix_lambda`` then uses it); with ``layout`` the table is that layout's, with
+    ``setting=true`` the set's setting's (:func:`instance_settings`), kept beside the
+    checkpoint's other tables.
     """
     from maif.cli import is_help, parse_key_values, print_help
     from maif.data import load_instances
@@ -382,7 +450,17 @@ def calibrate_main(argv: Sequence[str]) -> int:
 
     if is_help(argv):
         return print_help("calibrate")
-    known = ["beta", "checkpoint", "instances", "layout", "out", "overwrite", "preferences", "seed"]
+    known = [
+        "beta",
+        "checkpoint",
+        "instances",
+        "layout",
+        "out",
+        "overwrite",
+        "preferences",
+        "seed",
+        "setting",
+    ]
     opts, _ = parse_key_values(argv, known, raw_keys=known, solver_options=False)
     missing = [k for k in ("instances", "out") if k not in opts]
     if missing:
@@ -399,7 +477,27 @@ def calibrate_main(argv: Sequence[str]) -> int:
     beta_text = opts.get("beta", "50")
     beta = None if beta_text.lower() in ("null", "none") else float(beta_text)
     layout = None if "layout" not in opts else _check_layout(opts["layout"])
+    per_setting = opts.get("setting", "false").lower()
+    if per_setting not in ("true", "false"):
+        raise ValueError(f"setting must be true or false, got {opts['setting']!r}")
+    per_setting = per_setting == "true"
+    if per_setting and layout is not None:
+        raise ValueError(
+            "give layout=... or setting=true, not both: a setting's table is of the layout of "
+            "its validation set already"
+        )
     instances = load_instances(opts["instances"])
+    setting = None
+    if per_setting:
+        settings = instance_settings(instances)
+        other = [i for i, key in enumerate(settings) if key != settings[0]]
+        if other:
+            raise ValueError(
+                f"setting=true: instance {other[0]} of {opts['instances']!r} is of "
+                f"{settings[other[0]]!r}, instance 0 of {settings[0]!r}; a setting's table is "
+                "measured on instances of one map size, team size and start layout"
+            )
+        setting = settings[0]
     if layout is not None:
         other = [i for i, kind in enumerate(start_layouts(instances)) if kind != layout]
         if other:
@@ -420,7 +518,9 @@ def calibrate_main(argv: Sequence[str]) -> int:
     )
     state = read_checkpoint(src)
     state.pop("maif_checkpoint", None)
-    if layout is None:
+    if setting is not None:
+        state[SETTING_TABLES_KEY] = {**_setting_tables(state), setting: cal.to_dict()}
+    elif layout is None:
         state["calibration"] = cal.to_dict()
     else:
         state[LAYOUT_TABLES_KEY] = {**_layout_tables(state), layout: cal.to_dict()}
@@ -438,7 +538,7 @@ def calibrate_main(argv: Sequence[str]) -> int:
     log.info(
         "wrote %s with a %s calibration table over %d instances: %s",
         out,
-        "general" if layout is None else f"{layout}-layout",
+        f"{setting} setting" if setting else "general" if layout is None else f"{layout}-layout",
         cal.num_instances,
         picks,
     )
