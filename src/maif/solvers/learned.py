@@ -250,13 +250,12 @@ class MFCEQSolver:
         tables = [*self.layout_preferences.values(), *self.setting_preferences.values()]
         if {lam for lam, _ in tables} <= {self.preference}:  # none that differs
             return [self.preference] * instances.shape[0]
-        from maif.trainers.calibration import instance_settings, start_layouts
+        from maif.trainers.calibration import instance_settings
 
+        # a setting is "HxW/M/layout": its own table, else its layout's
         return [
-            self.setting_preferences.get(key, self.layout_preferences[layout])[0]
-            for key, layout in zip(
-                instance_settings(instances), start_layouts(instances), strict=True
-            )
+            self.setting_preferences.get(key, self.layout_preferences[key.rsplit("/", 1)[1]])[0]
+            for key in instance_settings(instances)
         ]
 
     def solve_set(self, instances: TensorDictBase) -> list[Plan]:
