@@ -1,0 +1,19 @@
+#!/bin/bash
+# issue 15, leg v5l (2026-12-25, seventeenth session, core ${CORE:-1}): leg v5i (the fifth model
+# before calibration, v5d_2255.pt, its Adam moments, optim.lr=1e-4, preferences lam in [0.1, 1],
+# eps annealed 0.2 -> 0.1 over 300 k frames) with the target network copied every 1,000 updates
+# (loss.target_update=hard loss.target_period=1000, the new HardUpdate option) instead of
+# v5i's Polyak averaging at tau 0.001 (whose time constant is 1,000 updates): does a target that
+# stands still between copies hold as well as, or better than, a slowly moving one?
+cd "$(git rev-parse --show-toplevel)"
+D=demos
+OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 exec taskset -c ${CORE:-1} maif train experiment=default out_dir=runs/v5l \
+  init_from=benchmarks/results/issue15_retrain/v5d_2255.pt init_optimizer=true seed=70 optim.lr=1e-4 progress=false env.num_envs=64 \
+  'curriculum.levels=[{map_size:[32,48,64],num_agents:[10,20,30],layout:[paper,scattered]}]' \
+  loss.homotopy_updates=1 loss.homotopy_end=0.99 loss.target_update=hard loss.target_period=1000 exploration.eps_init=0.2 \
+  model.still_steps=8 env.preference_low=0.1 buffer.size=30000 \
+  "demo.dataset=[$D/still_teach32_m10,$D/still_teach32_m20,$D/esc_teach32_m30,$D/esc_teach48_m20,$D/esc_teach64_m30]" demo.ratio=0.5 \
+  demo.goal_margin=0.1 demo.stall_patience=3 demo.stall_weight=50 \
+  eval.beta=50 eval.preference=0.65 eval.every=60 eval.num_episodes=0 \
+  'eval.instances=[sets/v32_m30,sets/v64_m30,sets/val20]' eval.best=heldout/success_rate \
+  collector.total_frames=8000000 checkpoint_every=10
