@@ -375,14 +375,14 @@ def make_homotopy(loss_module: EnvelopeMeanFieldLoss, loss: LossConfig) -> Homot
 
 
 def make_target_updater(
-    loss_module: EnvelopeMeanFieldLoss, loss: LossConfig, updates: int = 0
+    loss_module: EnvelopeMeanFieldLoss, loss: LossConfig
 ) -> SoftUpdate | HardUpdate:
     """The target network's updater, stepped once per update.
 
     ``loss.target_update="soft"``: Polyak averaging with ``loss.target_tau`` (paper Algorithm 1).
     ``"hard"``: the target parameters are copied from the online ones after every
-    ``loss.target_period`` updates (DQN's periodic copy), counted from the run's ``updates`` so
-    that a resumed run copies on the same updates as an unbroken one.
+    ``loss.target_period`` updates (DQN's periodic copy); its ``counter`` is the phase, which
+    :meth:`MFCEQTrainer.load_state_dict` sets from the run's update count on ``resume=``.
     """
     if loss.target_update == "soft":
         if not 0.0 < loss.target_tau <= 1.0:
@@ -394,9 +394,7 @@ def make_target_updater(
             raise ValueError(f"loss.target_period must be an int >= 1, got {period!r}")
         # torchrl's HardUpdate copies on the step its counter reaches the interval and then
         # restarts from 0: an interval of period - 1 copies every period steps
-        updater = HardUpdate(loss_module, value_network_update_interval=period - 1)
-        updater.counter = updates % period
-        return updater
+        return HardUpdate(loss_module, value_network_update_interval=period - 1)
     raise ValueError(f"loss.target_update must be 'soft' or 'hard', got {loss.target_update!r}")
 
 

@@ -51,6 +51,7 @@ Example:
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -342,17 +343,11 @@ def _layout_tables(state: dict) -> dict:
 
 def _setting_tables(state: dict) -> dict:
     tables = state.get(SETTING_TABLES_KEY) or {}
-    bad = (
-        [type(tables).__name__]
-        if not isinstance(tables, dict)
-        else [
-            k
-            for k in tables
-            if not isinstance(k, str)
-            or len(k.split("/")) != 3
-            or k.split("/")[2] not in CALIBRATION_LAYOUTS
-        ]
-    )
+    key = re.compile(rf"\d+x\d+/\d+/({'|'.join(CALIBRATION_LAYOUTS)})")
+    if isinstance(tables, dict):
+        bad = [k for k in tables if not (isinstance(k, str) and key.fullmatch(k))]
+    else:
+        bad = [type(tables).__name__]
     if bad:
         raise ValueError(
             f"malformed {SETTING_TABLES_KEY!r} in the checkpoint: expected a dict keyed by "
@@ -477,10 +472,10 @@ def calibrate_main(argv: Sequence[str]) -> int:
     beta_text = opts.get("beta", "50")
     beta = None if beta_text.lower() in ("null", "none") else float(beta_text)
     layout = None if "layout" not in opts else _check_layout(opts["layout"])
-    per_setting = opts.get("setting", "false").lower()
-    if per_setting not in ("true", "false"):
+    flag = opts.get("setting", "false").lower()
+    if flag not in ("true", "false"):
         raise ValueError(f"setting must be true or false, got {opts['setting']!r}")
-    per_setting = per_setting == "true"
+    per_setting = flag == "true"
     if per_setting and layout is not None:
         raise ValueError(
             "give layout=... or setting=true, not both: a setting's table is of the layout of "

@@ -749,6 +749,7 @@ class MFCEQTrainer:
         c = state["counters"]
         self.iteration, self.frames, self.updates = c["iteration"], c["frames"], c["updates"]
         if self.cfg.loss.target_update == "hard" and isinstance(self.target_updater, HardUpdate):
+            # the copy's phase: a resumed run copies on the same updates as an unbroken one
             self.target_updater.counter = self.updates % self.cfg.loss.target_period
         self._collectors_built = c.get("collectors_built", 0)
         self._resumed_agents = c.get("last_team_size")
