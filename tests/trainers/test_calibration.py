@@ -236,6 +236,16 @@ def test_the_solver_runs_a_setting_at_its_own_tables_preference(tmp_path):
     assert solver.network_preferences(other) == [0.9, 0.9]
     four = InstanceGenerator(10, 3, 4, seed=1).sample(1)  # another team size
     assert solver.network_preferences(four) == [0.9]
+    # a formation switch is a setting of its own: the static table does not apply to it ...
+    dynamic = InstanceGenerator(10, 3, 3, seed=1, dynamic=True).sample(1)
+    assert instance_settings(dynamic) == ["10x10/3/paper/dynamic"]
+    assert solver.network_preferences(dynamic) == [0.9]
+    # ... and its own table does, to it only
+    state["calibration_by_setting"] = {"10x10/3/paper/dynamic": cheap.to_dict()}
+    ck_dyn = str(write_checkpoint(state, tmp_path / "dynamic.pt"))
+    solver_dyn = make_solver("mfceq", checkpoint=ck_dyn, mix_lambda=0.5, max_steps=24)
+    assert solver_dyn.network_preferences(torch.cat([paper[:1], paper[:1]])) == [0.9, 0.9]
+    assert solver_dyn.network_preferences(dynamic) == [0.3]
     # the raw preference ignores every table
     raw = make_solver("mfceq", checkpoint=ck, preference=0.6, max_steps=24)
     assert raw.network_preferences(paper) == [0.6, 0.6]

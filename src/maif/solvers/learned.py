@@ -250,11 +250,11 @@ class MFCEQSolver:
         tables = [*self.layout_preferences.values(), *self.setting_preferences.values()]
         if {lam for lam, _ in tables} <= {self.preference}:  # none that differs
             return [self.preference] * instances.shape[0]
-        from maif.trainers.calibration import instance_settings
+        from maif.trainers.calibration import instance_settings, setting_layout
 
-        # a setting is "HxW/M/layout": its own table, else its layout's
+        # a setting's own table, else its layout's
         return [
-            self.setting_preferences.get(key, self.layout_preferences[key.rsplit("/", 1)[1]])[0]
+            self.setting_preferences.get(key, self.layout_preferences[setting_layout(key)])[0]
             for key in instance_settings(instances)
         ]
 

@@ -31,7 +31,8 @@ the preference of its layout's table, falling back to the general table, then to
 shipped model solves 0.72 of a validation set at ``lam = 0.7`` but 0.62 at the ``0.65`` its
 32x32 / 10 table picks (benchmarks/README.md, seventeenth session). ``maif calibrate ...
 setting=true`` stores the table under the validation set's setting (:func:`instance_settings`:
-map size, team size and start layout, e.g. ``"64x64/30/paper"``), and the solver runs each
+map size, team size and start layout, e.g. ``"64x64/30/paper"``; dynamic instances, with a
+formation switch, are settings of their own, ``"32x32/20/paper/dynamic"``), and the solver runs each
 instance of that exact setting at its table's choice before it looks at the layout's and the
 general tables.
 
@@ -69,6 +70,7 @@ __all__ = [
     "calibrate_main",
     "calibration_of",
     "instance_settings",
+    "setting_layout",
     "start_layouts",
     "HELP",
 ]
@@ -111,16 +113,31 @@ def start_layouts(instances: TensorDictBase) -> list[str]:
 
 def instance_settings(instances: TensorDictBase) -> list[str]:
     """Each instance's setting, the key of a per-setting calibration table:
-    ``"HxW/M/layout"`` (map height and width, team size, :func:`start_layouts`).
+    ``"HxW/M/layout"`` (map height and width, team size, :func:`start_layouts`), with
+    ``"/dynamic"`` appended for instances with a formation switch (``goals_switch``, DESIGN §2):
+    their best preference is not the static setting's.
 
     Example:
         >>> from maif.envs import InstanceGenerator
         >>> instance_settings(InstanceGenerator(12, 3, 3, seed=0).sample(2))
         ['12x12/3/paper', '12x12/3/paper']
+        >>> instance_settings(InstanceGenerator(12, 3, 3, seed=0, dynamic=True).sample(1))
+        ['12x12/3/paper/dynamic']
     """
     H, W = instances["grid"].shape[-2:]
     M = instances["starts"].shape[-2]
-    return [f"{H}x{W}/{M}/{layout}" for layout in start_layouts(instances)]
+    dynamic = "/dynamic" if "goals_switch" in instances.keys() else ""
+    return [f"{H}x{W}/{M}/{layout}{dynamic}" for layout in start_layouts(instances)]
+
+
+def setting_layout(setting: str) -> str:
+    """The start layout of a setting key (:func:`instance_settings`).
+
+    Example:
+        >>> setting_layout("64x64/30/paper"), setting_layout("32x32/20/scattered/dynamic")
+        ('paper', 'scattered')
+    """
+    return setting.split("/")[2]
 
 
 def _check_mix_lambda(mix_lambda: float) -> float:
@@ -343,7 +360,7 @@ def _layout_tables(state: dict) -> dict:
 
 def _setting_tables(state: dict) -> dict:
     tables = state.get(SETTING_TABLES_KEY) or {}
-    key = re.compile(rf"\d+x\d+/\d+/({'|'.join(CALIBRATION_LAYOUTS)})")
+    key = re.compile(rf"\d+x\d+/\d+/({'|'.join(CALIBRATION_LAYOUTS)})(/dynamic)?")
     if isinstance(tables, dict):
         bad = [k for k in tables if not (isinstance(k, str) and key.fullmatch(k))]
     else:
@@ -351,7 +368,7 @@ def _setting_tables(state: dict) -> dict:
     if bad:
         raise ValueError(
             f"malformed {SETTING_TABLES_KEY!r} in the checkpoint: expected a dict keyed by "
-            f"'HxW/M/layout' (e.g. '64x64/30/paper'), got {bad[:3]}"
+            f"'HxW/M/layout' or 'HxW/M/layout/dynamic' (e.g. '64x64/30/paper'), got {bad[:3]}"
         )
     return tables
 
