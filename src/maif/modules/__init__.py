@@ -27,6 +27,7 @@ from maif.modules.qnet import (
     resolve_precision,
     set_precision,
 )
+from maif.modules.widen import widen_mfq_network
 
 __all__ = [
     "BoltzmannExploration",
@@ -50,4 +51,5 @@ __all__ = [
     "resolve_precision",
     "scalarize",
     "set_precision",
+    "widen_mfq_network",
 ]

@@ -26,6 +26,7 @@ Example:
 
 from __future__ import annotations
 
+import copy
 import errno
 import io
 import logging
@@ -52,6 +53,7 @@ __all__ = [
     "rng_state",
     "set_rng_state",
     "with_still_input",
+    "with_widened_network",
     "write_checkpoint",
 ]
 
@@ -334,4 +336,72 @@ def with_still_input(state: dict) -> dict:
             "init_from needs a maif train checkpoint of an MFQ network"
         ) from None
     out["loss"] = loss
+    return out
+
+
+def with_widened_network(
+    state: dict, network, fov: int, param_names: list[str] | None = None
+) -> dict:
+    """A ``maif train`` checkpoint's state with its online and target networks grown into the
+    widths of ``network`` (:func:`maif.modules.widen_mfq_network`: the same Q-values until
+    trained), so that a run of a wider ``model.*`` can start from it (``init_from=`` with
+    ``init_widen=true``). A new dict; ``state`` is left as it was.
+
+    Args:
+        state: the checkpoint's state (its ``config.model`` builds the saved network).
+        network: the run's freshly built value network
+            (:func:`maif.trainers.builders.make_value_network`); its random initialisation
+            gives the new units their incoming weights, the same in the online and the target
+            network.
+        fov: the field of view of both.
+        param_names: the optimizer's parameters in order (the value network's state-dict
+            names); given, Adam's moments are grown too, zero for the new weights (so
+            ``init_optimizer=true`` keeps the old weights' moments).
+
+    Raises:
+        ValueError: the checkpoint has no model config or networks, or a non-width setting
+            differs (the message names it).
+    """
+    from maif.modules import MFQNetwork, widen_mfq_network
+    from maif.trainers.builders import make_value_network
+    from maif.trainers.config import ModelConfig
+
+    saved = (state.get("config") or {}).get("model")
+    if not saved or "policy_network" not in state or "loss" not in state:
+        raise ValueError(
+            "init_widen needs a maif train checkpoint with its model config (config.model), "
+            "policy_network and loss"
+        )
+    old = make_value_network(ModelConfig(**saved), fov)
+    zeros = copy.deepcopy(network)
+    with torch.no_grad():
+        for p in zeros.parameters():
+            p.zero_()
+
+    def as_mfq(value_network):
+        return MFQNetwork(value_network.module[0].module, value_network.module[1].module)
+
+    def grow(weights: dict, prefix: str, start=network) -> dict:
+        old.load_state_dict(
+            {k[len(prefix) :]: v for k, v in weights.items() if k.startswith(prefix)}
+        )
+        new = copy.deepcopy(start)
+        widen_mfq_network(as_mfq(old), as_mfq(new))
+        rest = {k: v for k, v in weights.items() if not k.startswith(prefix)}
+        return {**rest, **{prefix + k: v for k, v in new.state_dict().items()}}
+
+    out = dict(state, policy_network=grow(state["policy_network"], ""))
+    loss = state["loss"]
+    for params in ("value_network_params.", "target_value_network_params."):
+        loss = grow(loss, params)
+    out["loss"] = loss
+    if param_names is not None and "optimizer" in state:
+        moments = state["optimizer"]["state"]
+        grown = {k: dict(v) for k, v in moments.items()}
+        for key in ("exp_avg", "exp_avg_sq"):
+            weights = {param_names[k]: v[key] for k, v in moments.items()}
+            new = grow(weights, "", start=zeros)
+            for k in grown:
+                grown[k][key] = new[param_names[k]]
+        out["optimizer"] = dict(state["optimizer"], state=grown)
     return out

@@ -369,6 +369,9 @@ class TrainConfig:
     init_from: str | None = None  # fine-tune: a checkpoint whose online + target nets start the run
     # so that a fine-tune continues the optimisation instead of starting Adam afresh
     init_optimizer: bool = False  # init_from also takes Adam's moments (lr, decay: this run's)
+    # init_from may be of a narrower model.*: its networks are grown into this run's widths with
+    # the same Q-values (maif.modules.widen_mfq_network); Adam starts afresh
+    init_widen: bool = False
     seed: int = 0  # seeds torch, the instance generators and the preferences
     # learner device: the network, the loss and its updates (the envs and the collectors'
     # policy stay on the CPU; torchrl's policy_device copies a CUDA learner's weights there)

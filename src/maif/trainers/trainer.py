@@ -55,6 +55,7 @@ from maif.trainers.checkpoint import (
     rng_state,
     set_rng_state,
     with_still_input,
+    with_widened_network,
     write_checkpoint,
 )
 from maif.trainers.config import TrainConfig
@@ -781,7 +782,8 @@ class MFCEQTrainer:
         source = f"init_from checkpoint {str(path)!r}"
         accepted = (
             "Accepted: a maif train checkpoint of the same model config (model.*), or of the "
-            "same config without the stall input when model.still_steps > 0."
+            "same config without the stall input when model.still_steps > 0, or of narrower "
+            "widths with init_widen=true."
         )
         saved = (state.get("config") or {}).get("model") or {}
         add_still = self.cfg.model.still_steps > 0 and not saved.get("still_steps", 0)
@@ -792,6 +794,17 @@ class MFCEQTrainer:
                 "until trained)",
                 source,
                 self.cfg.model.still_steps,
+            )
+        if self.cfg.init_widen:
+            if add_still:  # the saved network has the stall input now
+                still = {**saved, "still_steps": self.cfg.model.still_steps}
+                state = dict(state, config={**state["config"], "model": still})
+            names = [".".join(k) for k in self.loss.value_network_params.keys(True, True)]
+            state = with_widened_network(state, self.value_network, self.cfg.env.fov, names)
+            log.info(
+                "%s: widened to this run's model.* (the same Q until trained; Adam's moments "
+                "zero for the new weights)",
+                source,
             )
         self._check_networks(state, source, accepted)
         # the networks' weights only: zeta and gamma stay this run's (its homotopy, its loss)
