@@ -16,6 +16,7 @@ from maif.trainers.calibration import (
     PreferenceCalibration,
     analytic_network_preference,
     calibrate_main,
+    calibrate_preferences,
     calibration_of,
     instance_settings,
     start_layouts,
@@ -269,12 +270,33 @@ def test_maif_calibrate_setting_keeps_the_other_tables(tmp_path):
     state, shipped = read_checkpoint(out), read_checkpoint(PACKAGED_CHECKPOINT)
     assert state["calibration"] == shipped["calibration"]  # the general table is kept
     assert state.get("calibration_by_layout") == shipped.get("calibration_by_layout")
-    (key,) = state["calibration_by_setting"]
-    assert key == "8x8/2/paper"
-    assert tuple(state["calibration_by_setting"][key]["preferences"]) == (0.2, 0.9)
+    tables, before = state["calibration_by_setting"], shipped.get("calibration_by_setting", {})
+    assert set(tables) == {*before, "8x8/2/paper"}  # the shipped settings' tables are kept
+    assert all(tables[k] == before[k] for k in before)
+    assert tuple(tables["8x8/2/paper"]["preferences"]) == (0.2, 0.9)
     with pytest.raises(ValueError, match=r"instance 1 of .* is of '8x8/2/scattered', instance 0"):
         calibrate_main([f"instances={mixed}", "setting=true", f"out={tmp_path / 'x.pt'}"])
     with pytest.raises(ValueError, match="give layout=... or setting=true, not both"):
         calibrate_main([f"instances={paper}", "setting=true", "layout=paper", "out=y.pt"])
     with pytest.raises(ValueError, match="setting must be true or false, got 'yes'"):
         calibrate_main([f"instances={paper}", "setting=yes", "out=y.pt"])
+
+
+def test_pooled_tables_are_the_tables_of_the_union(tmp_path):
+    """Pooling two tables equals calibrating on the concatenated validation set."""
+    from maif.solvers.learned import load_policy_network
+
+    net, fov = load_policy_network(PACKAGED_CHECKPOINT)
+    a = InstanceGenerator(10, 3, 3, seed=3).sample(3)
+    b = InstanceGenerator(10, 3, 3, seed=4).sample(2)
+    kw = dict(fov=fov, preferences=(0.3, 0.65), max_steps=40, beta=None)  # greedy: no draws
+    both = calibrate_preferences(net, torch.cat([a, b]), **kw)
+    pooled = calibrate_preferences(net, a, **kw).pooled(calibrate_preferences(net, b, **kw))
+    assert pooled.num_instances == 5 and pooled.success_rate == pytest.approx(both.success_rate)
+    for got, want in ((pooled.makespan, both.makespan), (pooled.f_avg, both.f_avg)):
+        assert [g is None for g in got] == [w is None for w in want]
+        assert [g for g in got if g is not None] == pytest.approx(
+            [w for w in want if w is not None]
+        )
+    with pytest.raises(ValueError, match="same preferences and beta"):
+        pooled.pooled(_table())

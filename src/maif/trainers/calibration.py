@@ -230,6 +230,47 @@ class PreferenceCalibration:
         keep = [k for k in solved if self.success_rate[k] >= best - self.success_tolerance]
         return self.preferences[min(keep, key=lambda k: (mix[k], k))]
 
+    def pooled(self, other: PreferenceCalibration) -> PreferenceCalibration:
+        """The table over both validation sets: success rates weighted by the sets' sizes,
+        makespan and ``F_avg`` by their numbers of successes (the means over all successful
+        instances of both). Both tables must have the same preferences and ``beta``.
+
+        Example:
+            >>> a = PreferenceCalibration((0.5, 0.9), (1.0, 0.5), (40.0, 50.0), (4.0, 2.0), 2)
+            >>> b = PreferenceCalibration((0.5, 0.9), (0.5, 0.0), (46.0, None), (10.0, None), 2)
+            >>> p = a.pooled(b)
+            >>> p.success_rate, p.makespan, p.f_avg, p.num_instances
+            ((0.75, 0.25), (42.0, 50.0), (6.0, 2.0), 4)
+        """
+        if self.preferences != other.preferences or self.beta != other.beta:
+            raise ValueError(
+                "pooled needs tables of the same preferences and beta, got "
+                f"{self.preferences} (beta {self.beta}) and {other.preferences} "
+                f"(beta {other.beta})"
+            )
+        n1, n2 = self.num_instances, other.num_instances
+        success, makespan, f_avg = [], [], []
+        for k in range(len(self.preferences)):
+            w1, w2 = self.success_rate[k] * n1, other.success_rate[k] * n2  # solved instances
+            success.append((w1 + w2) / (n1 + n2))
+            for out, mine, theirs in (
+                (makespan, self.makespan[k], other.makespan[k]),
+                (f_avg, self.f_avg[k], other.f_avg[k]),
+            ):
+                parts = [(w, m) for w, m in ((w1, mine), (w2, theirs)) if m is not None and w > 0]
+                total = sum(w for w, _ in parts)
+                out.append(sum(w * m for w, m in parts) / total if parts else None)
+        return PreferenceCalibration(
+            self.preferences,
+            tuple(success),
+            tuple(makespan),
+            tuple(f_avg),
+            n1 + n2,
+            source=f"{self.source} + {other.source}",
+            beta=self.beta,
+            success_tolerance=self.success_tolerance,
+        )
+
     def to_dict(self) -> dict:
         """Plain Python (for a ``weights_only`` checkpoint)."""
         out = asdict(self)
