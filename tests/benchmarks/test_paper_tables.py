@@ -9,6 +9,7 @@ import pytest
 
 from benchmarks import paper_tables as pt
 from benchmarks import planners
+from maif.data import load_instances
 from maif.evaluation.solvers import make_solver
 from maif.trainers.cli import train_main
 
@@ -185,9 +186,9 @@ def test_movingai_group_end_to_end_with_the_shipped_model(tmp_path):
     head, rows = _table(md)
     assert head == ["instances", "solver", *pt.OURS_HEAD]
     # MFC-EQ runs as in Tables II-IV: mix_lambda 0.5, the shipped model's calibrated choice
-    # for these scattered instances (its table for that layout, else the general one)
-    solver = make_solver("mfceq", mix_lambda=0.5)
-    lam = solver.layout_preferences.get("scattered", (solver.preference,))[0]
+    # for these scattered instances (its table for their setting, else their layout's, else the
+    # general one)
+    (lam,) = set(make_solver("mfceq", mix_lambda=0.5).network_preferences(load_instances(cached)))
     assert [r[:2] for r in rows] == [
         ["32x32, M=10", f"MFC-EQ (mix_lambda 0.5 -> net lam {lam:g})"],
         ["32x32, M=10", f"MFC-EQ + CS-PIBT shield (mix_lambda 0.5 -> net lam {lam:g})"],
