@@ -109,3 +109,26 @@ def test_init_widen_starts_a_wider_run_from_a_narrower_checkpoint(tmp_path):
     assert m.shape == (72, 72) and torch.equal(m[:32, :32], m0) and m[32:].eq(0).all()
     with pytest.raises(ValueError, match="another shape"):  # without the flag: refused
         MFCEQTrainer(smoke(tmp_path / "d", f"init_from={tmp_path / 'a'}", *WIDE))
+
+
+def test_widened_state_leaves_the_checkpoint_alone_and_checks_the_moments(tmp_path):
+    from maif.trainers.checkpoint import with_widened_network
+
+    first = MFCEQTrainer(smoke(tmp_path / "a", "collector.total_frames=256")).train()
+    state = read_checkpoint(first.checkpoint_path)
+    wide = MFCEQTrainer(smoke(tmp_path / "b", *WIDE))
+    names = [".".join(k) for k in wide.loss.value_network_params.keys(True, True)]
+    before = {k: v.clone() for k, v in state["policy_network"].items()}
+    out = with_widened_network(state, wide.value_network, 9, names)
+    assert all(torch.equal(before[k], v) for k, v in state["policy_network"].items())
+    assert out["policy_network"]["module.1.module.net.2.weight"].shape == (72, 72)
+    no_moments = dict(state, optimizer={**state["optimizer"], "state": {}})
+    assert (
+        with_widened_network(no_moments, wide.value_network, 9, names)["optimizer"]["state"] == {}
+    )
+    partial = {0: state["optimizer"]["state"][0]}
+    with pytest.raises(ValueError, match="optimizer has moments for parameters"):
+        with_widened_network(dict(state, optimizer={**state["optimizer"], "state": partial}),
+                             wide.value_network, 9, names)  # fmt: skip
+    with pytest.raises(ValueError, match="init_widen needs a maif train checkpoint"):
+        with_widened_network({"loss": {}}, wide.value_network, 9)

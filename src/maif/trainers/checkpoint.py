@@ -395,8 +395,13 @@ def with_widened_network(
     for params in ("value_network_params.", "target_value_network_params."):
         loss = grow(loss, params)
     out["loss"] = loss
-    if param_names is not None and "optimizer" in state:
-        moments = state["optimizer"]["state"]
+    moments = (state.get("optimizer") or {}).get("state") or {}
+    if param_names is not None and moments:  # no moments yet (no update): nothing to grow
+        if sorted(moments) != list(range(len(param_names))):
+            raise ValueError(
+                f"the checkpoint's optimizer has moments for parameters {sorted(moments)}, the "
+                f"network {len(param_names)} parameters: drop init_optimizer to start Adam afresh"
+            )
         grown = {k: dict(v) for k, v in moments.items()}
         for key in ("exp_avg", "exp_avg_sq"):
             weights = {param_names[k]: v[key] for k, v in moments.items()}
