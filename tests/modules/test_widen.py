@@ -107,6 +107,8 @@ def test_init_widen_starts_a_wider_run_from_a_narrower_checkpoint(tmp_path):
     head2 = [".".join(k) for k in grown.loss.value_network_params.keys(True, True)].index(key)
     m, m0 = opt[head2]["exp_avg_sq"], saved["optimizer"]["state"][head2]["exp_avg_sq"]
     assert m.shape == (72, 72) and torch.equal(m[:32, :32], m0) and m[32:].eq(0).all()
+    with pytest.raises(ValueError, match="init_widen=true need init_from=CKPT"):
+        MFCEQTrainer(smoke(tmp_path / "e", "init_widen=true", *WIDE))
     with pytest.raises(ValueError, match="another shape"):  # without the flag: refused
         MFCEQTrainer(smoke(tmp_path / "d", f"init_from={tmp_path / 'a'}", *WIDE))
 

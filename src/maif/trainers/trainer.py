@@ -203,6 +203,9 @@ class MFCEQTrainer:
             )
         self.heldout = _heldout_sets(cfg.eval.instances)  # name -> instances, read once
         self.best = _best_tracker(cfg, list(self.heldout))
+        flags = [k for k in ("init_optimizer", "init_widen") if getattr(cfg, k)]
+        if flags and not cfg.init_from:
+            raise ValueError(f"{'=true and '.join(flags)}=true need init_from=CKPT to act on")
         if cfg.init_from and not cfg.resume:
             self.init_weights(cfg.init_from)
         if cfg.buffer.prefill_from:
