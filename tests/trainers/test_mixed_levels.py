@@ -232,6 +232,8 @@ def test_training_on_a_mixed_level_checkpoints_and_resumes(tmp_path, monkeypatch
             "layout": ["paper", "scattered"],
             "dynamic": 0.5,
             "switch_step": 8,
+            "instances": [],
+            "instances_share": 0.5,
         }
     ]
     # the collector's env and the evaluation sample the level's mixture (8 components)
@@ -298,3 +300,57 @@ def test_evaluation_scores_dynamic_instances_on_their_switched_goals(tmp_path, m
     assert 0 < int(static.sum()) < 16 and seen["insts"]["grid"].shape[-1] == 16
     assert metrics["eval/success_rate"] == float(static.double().mean())
     assert metrics["eval/makespan"] == 1.0
+
+
+def test_a_level_draws_a_share_of_a_team_from_its_instance_sets(tmp_path, monkeypatch, capsys):
+    from maif.data import save_instances
+    from maif.envs import InstancePool
+    from maif.trainers import builders
+
+    env = EnvConfig(formation_size=3)
+    save_instances(InstanceGenerator(12, 3, 3, seed=1).sample(5), tmp_path / "m3")
+    save_instances(InstanceGenerator(12, 3, 4, seed=2).sample(5), tmp_path / "m4")
+    save_instances(InstanceGenerator(20, 3, 3, seed=3).sample(2), tmp_path / "big")
+    sets = [str(tmp_path / "m3"), str(tmp_path / "m4")]
+    level = LevelConfig([12, 16], [3, 4], instances=sets, instances_share=0.4)
+    assert "40% from 2 instance set(s)" in level.describe() and not level.plain
+    builders.check_instance_sets(level)
+    # the 3-agent team: the two generated maps share 0.6, its one set 0.4
+    gen = make_generator(env, [12, 16], 3, 0, instances=sets, instances_share=0.4)
+    assert isinstance(gen.generators[-1], InstancePool) and gen.generators[-1].num_agents == 3
+    assert [round(float(w), 6) for w in gen.weights] == [0.3, 0.3, 0.4]
+    # a plain level with a set is a mixture; its set's instances are drawn
+    one = make_generator(env, 12, 4, 0, instances=sets, instances_share=1.0)
+    assert one.weights.tolist() == [0.0, 1.0] and one.sample(3)["starts"].shape == (3, 4, 2)
+    # the checks name the set
+    with pytest.raises(ValueError, match="m4 holds instances of 4 agents.*team sizes are \\[3\\]"):
+        builders.check_instance_sets(LevelConfig(12, 3, instances=sets))
+    with pytest.raises(ValueError, match="big has 20x20 maps, larger .* map_size 16"):
+        make_generator(env, [12, 16], 3, 0, instances=[str(tmp_path / "big")])
+    with pytest.raises(ValueError, match="instances_share .* in \\(0, 1\\]"):
+        LevelConfig(12, 3, instances=sets, instances_share=0.0)
+    with pytest.raises(ValueError, match="more than once"):
+        LevelConfig(12, 3, instances=[sets[0], sets[0]])
+    # the trainer: a bad set fails before any collector runs; a good one trains and resumes
+    run = tmp_path / "run"
+    argv = ["experiment=smoke", f"out_dir={run}", "progress=false", "eval.num_episodes=0"]
+    bad = f"curriculum.levels=[{{map_size:12,num_agents:3,instances:[{sets[1]}]}}]"
+    assert main(["train", *argv, bad, "max_iterations=1"]) == 2
+    err = capsys.readouterr().err
+    assert "curriculum level 0: curriculum instance set" in err
+    assert "m4 holds instances of 4 agents" in err and not (run / "checkpoints").exists()
+    made = []
+    real = builders.make_generator
+
+    def recording(*args, **kwargs):
+        made.append(real(*args, **kwargs))
+        return made[-1]
+
+    monkeypatch.setattr(builders, "make_generator", recording)
+    good = f"curriculum.levels=[{{map_size:12,num_agents:3,instances:[{sets[0]}]}}]"
+    assert main(["train", *argv, good, "max_iterations=2"]) == 0
+    assert any(
+        isinstance(g, InstanceMixture) and isinstance(g.generators[-1], InstancePool) for g in made
+    )
+    assert main(["train", *argv, good, "max_iterations=3", f"resume={run}"]) == 0
+    assert read_checkpoint(run)["counters"]["iteration"] == 3

@@ -10,6 +10,7 @@ from maif.envs.grid import instances_from_maps, parse_actions, parse_map, render
 from maif.envs.gym_view import MAiFGymEnv, register_envs
 from maif.envs.maif_env import MAiFEnv
 from maif.envs.mixture import InstanceMixture
+from maif.envs.pool import InstancePool
 from maif.envs.render import render_env, render_frame, rollout_frames
 from maif.envs.transforms import (
     PreferenceTransform,
@@ -24,6 +25,7 @@ __all__ = [
     "ACTION_DELTAS",
     "InstanceGenerator",
     "InstanceMixture",
+    "InstancePool",
     "MAiFEnv",
     "MAiFGymEnv",
     "PreferenceTransform",

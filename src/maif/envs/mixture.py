@@ -39,6 +39,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from maif.envs.generator import InstanceGenerator, pad_grids
+from maif.envs.pool import InstancePool
 
 __all__ = ["InstanceMixture", "component_seed"]
 
@@ -60,7 +61,8 @@ class InstanceMixture:
     """Samples instance sets whose instances come from several generators.
 
     Args:
-        generators: the components: :class:`~maif.envs.InstanceGenerator` s (or mixtures) with
+        generators: the components: :class:`~maif.envs.InstanceGenerator` s (or mixtures, or
+            :class:`~maif.envs.InstancePool` s of stored instances) with
             the same ``num_agents`` (one int, or one ``(lo, hi)`` range drawn once per
             :meth:`sample` call, as ``InstanceGenerator`` does).
         weights: one non-negative weight per component (normalised; a zero weight never draws
@@ -96,10 +98,10 @@ class InstanceMixture:
         if not generators:
             raise ValueError("an InstanceMixture needs at least one component generator, got none")
         for k, gen in enumerate(generators):
-            if not isinstance(gen, (InstanceGenerator, InstanceMixture)):
+            if not isinstance(gen, (InstanceGenerator, InstanceMixture, InstancePool)):
                 raise ValueError(
                     f"component {k} is a {type(gen).__name__}, not an InstanceGenerator (or an "
-                    "InstanceMixture)"
+                    "InstanceMixture or InstancePool)"
                 )
         bounds = [tuple(gen._M) for gen in generators]  # each generator's checked (lo, hi)
         for k, b in enumerate(bounds):

@@ -14,6 +14,7 @@ Example:
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import os
@@ -34,6 +35,7 @@ from torchrl.objectives import HardUpdate, SoftUpdate
 from maif.envs import (
     InstanceGenerator,
     InstanceMixture,
+    InstancePool,
     MAiFEnv,
     PreferenceTransform,
     ProgressBonus,
@@ -69,6 +71,7 @@ __all__ = [
     "make_collector",
     "make_env",
     "make_generator",
+    "check_instance_sets",
     "make_homotopy",
     "make_loss",
     "make_n_step",
@@ -117,6 +120,8 @@ def make_generator(
     layout: str | Sequence[str] = "paper",
     dynamic: float = 0.0,
     switch_step: int = 30,
+    instances: Sequence[str] = (),
+    instances_share: float = 0.5,
 ) -> InstanceGenerator | InstanceMixture:
     """The instance generator of a curriculum level (the fields of
     :class:`~maif.trainers.config.LevelConfig`).
@@ -130,8 +135,16 @@ def make_generator(
     ``(map_size, layout)`` pair equally often, split ``1 - dynamic : dynamic`` into static and
     dynamic formations) with those weights, seeded with ``seed``.
 
+    ``instances`` (the level's stored sets, :class:`~maif.trainers.config.LevelConfig`) are
+    loaded as :class:`~maif.envs.InstancePool` s; the ones of ``num_agents`` agents take
+    ``instances_share`` of the weight (split equally) in a mixture with the generated part, whose
+    components keep their proportions. A set of another team size serves another collector
+    (:func:`check_instance_sets` checks that one of the level's team sizes takes each set).
+
     Raises:
-        ValueError: a bad level (:class:`~maif.trainers.config.LevelConfig` names the field).
+        ValueError: a bad level (:class:`~maif.trainers.config.LevelConfig` names the field), or
+            an instance set of this team size that is dynamic or has maps larger than the
+            level's largest ``map_size`` (naming the set).
 
     Example:
         >>> from maif.trainers.config import EnvConfig
@@ -142,7 +155,9 @@ def make_generator(
         >>> mix.max_map_size, mix.dynamic, mix.weights.tolist()
         (48, True, [0.375, 0.125, 0.375, 0.125])
     """
-    level = LevelConfig(map_size, num_agents, layout, dynamic, switch_step)
+    level = LevelConfig(
+        map_size, num_agents, layout, dynamic, switch_step, instances, instances_share
+    )
     if len(level.team_sizes) != 1:
         raise ValueError(
             f"a generator samples one team size, got num_agents={list(level.team_sizes)}: build "
@@ -162,13 +177,59 @@ def make_generator(
             layout=lay,
         )
 
-    if len(parts) == 1:
+    pools = _level_pools(level)
+    if len(parts) == 1 and not pools:
         size, lay, dyn, _ = parts[0]
         return one(size, lay, dyn, seed)
     gens = [
         one(size, lay, dyn, component_seed(seed, k)) for k, (size, lay, dyn, _) in enumerate(parts)
     ]
-    return InstanceMixture(gens, weights=[w for *_, w in parts], seed=seed)
+    weights = [w for *_, w in parts]
+    if pools:
+        share = float(level.instances_share)
+        weights = [w * (1.0 - share) for w in weights] + [share / len(pools)] * len(pools)
+        gens += pools
+    return InstanceMixture(gens, weights=weights, seed=seed)
+
+
+def check_instance_sets(level: LevelConfig) -> None:
+    """Raise ``ValueError`` for a level's instance set that no team size of the level takes,
+    or that :func:`make_generator` refuses (naming the set).
+
+    Example:
+        >>> check_instance_sets(LevelConfig(32, [10, 20]))  # no sets: nothing to check
+    """
+    for path in level.instance_sets:
+        pool = InstancePool(path)
+        if pool.num_agents not in level.team_sizes:
+            raise ValueError(
+                f"curriculum instance set {path} holds instances of {pool.num_agents} agents, "
+                f"but the level's team sizes are {list(level.team_sizes)}"
+            )
+    for M in level.team_sizes:
+        _level_pools(dataclasses.replace(level, num_agents=M))
+
+
+def _level_pools(level: LevelConfig) -> list[InstancePool]:
+    """The level's instance sets of its (one) team size as pools; each set checked."""
+    pools = []
+    for path in level.instance_sets:
+        pool = InstancePool(path)
+        if pool.num_agents not in level.team_sizes:
+            continue
+        if pool.dynamic:
+            raise ValueError(
+                f"curriculum instance set {path} is dynamic (goals_switch): a level draws its "
+                "dynamic formations from the generator (dynamic=); give static sets"
+            )
+        if pool.map_size > level.max_map_size:
+            raise ValueError(
+                f"curriculum instance set {path} has {pool.map_size}x{pool.map_size} maps, larger "
+                f"than the level's largest map_size {level.max_map_size}: the env's map is the "
+                "level's largest, so add that size to map_size"
+            )
+        pools.append(pool)
+    return pools
 
 
 def make_env(
@@ -185,6 +246,8 @@ def make_env(
     dynamic: float = 0.0,
     switch_step: int = 30,
     still: bool = False,
+    instances: Sequence[str] = (),
+    instances_share: float = 0.5,
 ) -> EnvBase:
     """A sampled-mode ``MAiFEnv`` with a ``PreferenceTransform`` (module level: picklable).
 
@@ -204,10 +267,20 @@ def make_env(
         still: add a :class:`~maif.envs.StillCounter` (its counts are read by the stall
             escape's behaviour policy, ``exploration.escape``, and by a network with
             ``model.still_steps > 0``).
+        instances, instances_share: the level's stored instance sets and their share
+            (:func:`make_generator`).
     """
     prefer_workqueue_threads()
     gen = make_generator(
-        env, map_size, num_agents, seed, layout, dynamic=dynamic, switch_step=switch_step
+        env,
+        map_size,
+        num_agents,
+        seed,
+        layout,
+        dynamic=dynamic,
+        switch_step=switch_step,
+        instances=instances,
+        instances_share=instances_share,
     )
     base = MAiFEnv(
         generator=gen,
@@ -443,12 +516,15 @@ def make_collector(
     dynamic: float = 0.0,
     switch_step: int = 30,
     still: bool = False,
+    instances: Sequence[str] = (),
+    instances_share: float = 0.5,
 ):
     """A torchrl collector over ``num_collectors`` workers (``backend`` local or ray).
 
     ``gamma`` (the learner's discount) goes to :func:`make_env` for potential-based shaping;
-    the level (``map_size``, ``num_agents``, ``layout``, ``dynamic``, ``switch_step``: the
-    fields of :class:`~maif.trainers.config.LevelConfig`) to :func:`make_generator`.
+    the level (``map_size``, ``num_agents``, ``layout``, ``dynamic``, ``switch_step``,
+    ``instances``, ``instances_share``: the fields of :class:`~maif.trainers.config.LevelConfig`)
+    to :func:`make_generator`.
     ``start_frames`` (the trainer's frames so far) places every worker's preference curriculum
     (:func:`make_preference`). ``still`` adds the stall counters the stall escape's behaviour
     policy reads (:func:`make_env`).
@@ -461,7 +537,9 @@ def make_collector(
     n = collector.num_collectors
     # a bad env.preference* or level fails here, not inside a worker process
     make_preference(env, seed, start_frames=start_frames, frame_scale=n)
-    LevelConfig(map_size, num_agents, layout, dynamic, switch_step)
+    _level_pools(
+        LevelConfig(map_size, num_agents, layout, dynamic, switch_step, instances, instances_share)
+    )
     fns = [
         functools.partial(
             make_env,
@@ -476,6 +554,8 @@ def make_collector(
             dynamic=dynamic,
             switch_step=switch_step,
             still=still,
+            instances=instances,
+            instances_share=instances_share,
         )
         for i in range(n)
     ]

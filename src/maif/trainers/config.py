@@ -14,6 +14,7 @@ Example:
 from __future__ import annotations
 
 import numbers
+import os
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
@@ -64,6 +65,14 @@ class LevelConfig:
     none is forgotten while another trains. Every team size samples the same mixture of map
     sizes, layouts and dynamic formations.
 
+    ``instances`` lists stored instance sets (directories of :func:`maif.data.save_instances`)
+    to train on beside the generated ones, e.g. starts cut from a policy's failed rollouts: each
+    set is an :class:`maif.envs.InstancePool` (uniform draws with replacement) serving the team
+    size of its agents, and a team with sets draws ``instances_share`` of its instances from
+    them (split equally), the rest from the generated mixture. Every set must hold one of the
+    level's team sizes, on maps no larger than its largest ``map_size``
+    (:func:`maif.trainers.builders.make_generator` checks when it loads them).
+
     Raises:
         ValueError: an empty or repeated ``map_size`` / ``num_agents`` / ``layout`` list, a size
             or team size < 1, an unknown layout, ``dynamic`` outside ``[0, 1]`` or
@@ -88,6 +97,10 @@ class LevelConfig:
     layout: Any = "paper"  # paper: corners, F(0) = 0 | scattered: MovingAI-style | a list of both
     dynamic: float = 0.0  # share of dynamic-formation instances (goals switch), in [0, 1]
     switch_step: int = 30  # step of the goal switch of the dynamic instances
+    # instance-set directories to draw from too (maif.envs.InstancePool), e.g. jam starts; each
+    # serves the team size of its agents, with instances_share of that team's instances
+    instances: Any = ()
+    instances_share: float = 0.5  # share of a team's instances drawn from its sets, in (0, 1]
 
     def __post_init__(self) -> None:
         from maif.envs.generator import LAYOUTS  # here: the config module stays light
@@ -119,6 +132,19 @@ class LevelConfig:
         step = self.switch_step
         if isinstance(step, bool) or not isinstance(step, numbers.Integral) or step < 1:
             raise ValueError(f"switch_step must be an int >= 1, got {step!r}")
+        sets = self.instance_sets
+        bad = [d for d in sets if not isinstance(d, (str, os.PathLike)) or not str(d)]
+        if bad:
+            raise ValueError(f"instances must be instance-set directories, got {bad[0]!r}")
+        twice = sorted({str(d) for d in sets if sets.count(d) > 1})
+        if twice:
+            raise ValueError(f"instances lists {', '.join(twice)} more than once")
+        share = self.instances_share
+        if isinstance(share, bool) or not isinstance(share, numbers.Real) or not 0 < share <= 1:
+            raise ValueError(
+                "instances_share is the share of a team's instances drawn from its instance "
+                f"sets, in (0, 1]; got {share!r}"
+            )
 
     @staticmethod
     def _values(value) -> tuple:
@@ -142,6 +168,11 @@ class LevelConfig:
         return self._values(self.layout)
 
     @property
+    def instance_sets(self) -> tuple:
+        """The level's instance-set directories (none by default)."""
+        return self._values(self.instances) if self.instances else ()
+
+    @property
     def max_map_size(self) -> int:
         """The largest map size: the env's map (and ``train/map_size``)."""
         return max(self.map_sizes)
@@ -151,7 +182,7 @@ class LevelConfig:
         """One map size, team size and layout, no dynamic formations: one
         ``InstanceGenerator``."""
         one = len(self.map_sizes) == len(self.team_sizes) == len(self.layouts) == 1
-        return one and self.dynamic == 0
+        return one and self.dynamic == 0 and not self.instance_sets
 
     def components(self) -> list[tuple[int, str, bool, float]]:
         """``(map_size, layout, dynamic, weight)`` of every component with a weight > 0.
@@ -177,6 +208,8 @@ class LevelConfig:
         )
         if self.dynamic > 0:
             text += f", {self.dynamic:.0%} dynamic (switch at t={self.switch_step})"
+        if self.instance_sets:
+            text += f", {self.instances_share:.0%} from {len(self.instance_sets)} instance set(s)"
         return text
 
 

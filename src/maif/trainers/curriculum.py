@@ -108,6 +108,8 @@ class Curriculum:
                 getattr(level, "layout", "paper"),
                 getattr(level, "dynamic", 0.0),
                 getattr(level, "switch_step", 30),
+                getattr(level, "instances", ()),
+                getattr(level, "instances_share", 0.5),
             )
         except ValueError as err:
             raise ValueError(f"curriculum level {k}: {err}") from None

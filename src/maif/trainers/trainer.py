@@ -175,6 +175,11 @@ class MFCEQTrainer:
             cfg.curriculum.window,
             judge=cfg.curriculum.judge,
         )
+        for k, spec in enumerate(self.curriculum.specs):  # a bad instance set fails now
+            try:
+                builders.check_instance_sets(spec)
+            except ValueError as err:
+                raise ValueError(f"curriculum level {k}: {err}") from None
         self.logger = logger if logger is not None else make_logger(cfg, self.out_dir)
         self.collector_factory = collector_factory or self._default_collector
         self.hooks: dict[str, list[Callable]] = {e: [] for e in HOOK_EVENTS}
@@ -244,6 +249,8 @@ class MFCEQTrainer:
             dynamic=level.dynamic,
             switch_step=level.switch_step,
             still=self.cfg.exploration.escape is not None or self.cfg.model.still_steps > 0,
+            instances=level.instance_sets,
+            instances_share=level.instances_share,
         )
 
     def _sync_weights(self, collector) -> None:
@@ -409,6 +416,11 @@ class MFCEQTrainer:
         seed = self.cfg.seed + 1_000_003 * (self._collectors_built + 1) + self.iteration
         self._collectors_built += 1
         remaining = self.cfg.collector.total_frames - self.frames
+        log.info(
+            "collectors of curriculum level %d: %s",
+            self.curriculum.level,
+            self.curriculum.describe(),
+        )
         return [
             self.collector_factory(self.policy, level.map_size, M, seed + 7_919 * k, remaining)
             for k, M in enumerate(level.team_sizes)
