@@ -6,6 +6,7 @@
 # instances / instances_share; maif.envs.InstancePool): the positions at the onset of the final
 # stall (and 16 steps before it) in the fifth model's failed rollouts on 1,200 new 30-agent
 # instances (jam_starts.py, seeds 2501-2503; the sets are rebuilt by jam_sets.sh).
+# Leg v5p: the same with every 30-agent instance a jam start (CORE=1 SHARE=1.0 OUT=runs/v5p).
 cd "$(git rev-parse --show-toplevel)"
 D=demos
 J=sets/jam
