@@ -9,7 +9,7 @@ setting and preference; the fifth model's line at lam 0.65 equals its calibratio
 Usage::
 
     python3 benchmarks/results/issue15_retrain/score19.py OUT.csv NAME=CKPT ... [--lams 0.65,0.7]
-        [--settings L32_M30,L48_M30,L64_M30]
+        [--settings L32_M30,L48_M30,L64_M30] [--seed 0]
 """
 
 from __future__ import annotations
@@ -30,8 +30,8 @@ log = logging.getLogger("score19")
 SETS = ("sets/cal18", "sets/cal18b")
 
 
-def score(net, fov: int, insts, lam: float) -> tuple[int, list[float]]:
-    out = policy_rollout(net, insts, lam=lam, max_steps=256, fov=fov, beta=50.0, seed=0)
+def score(net, fov: int, insts, lam: float, seed: int = 0) -> tuple[int, list[float]]:
+    out = policy_rollout(net, insts, lam=lam, max_steps=256, fov=fov, beta=50.0, seed=seed)
     mixes = []
     for i in out["success"].nonzero().flatten().tolist():
         T = int(out["makespan"][i])
@@ -46,6 +46,7 @@ def main() -> None:
     ap.add_argument("checkpoints", nargs="+", help="NAME=PATH")
     ap.add_argument("--lams", default="0.65")
     ap.add_argument("--settings", default="L32_M30,L48_M30,L64_M30")
+    ap.add_argument("--seed", type=int, default=0, help="seeds the Boltzmann sampling")
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     lams = [float(x) for x in args.lams.split(",")]
@@ -57,19 +58,27 @@ def main() -> None:
     with open(args.out, "a", newline="") as f:
         w = csv.writer(f)
         if new:
-            w.writerow(["name", "setting", "lam", "n", "success", "MIX(0.5)"])
+            w.writerow(["name", "setting", "lam", "seed", "n", "success", "MIX(0.5)"])
         for spec in args.checkpoints:
             name, path = spec.split("=", 1)
             net, fov = load_policy_network(path)
             for setting, insts in sets.items():
                 for lam in lams:
-                    solved, mixes = score(net, fov, insts, lam)
+                    solved, mixes = score(net, fov, insts, lam, args.seed)
                     n = insts.shape[0]
                     mix = sum(mixes) / len(mixes) if mixes else float("nan")
-                    w.writerow([name, setting, lam, n, f"{solved / n:.3f}", f"{mix:.2f}"])
+                    row = [name, setting, lam, args.seed, n, f"{solved / n:.3f}", f"{mix:.2f}"]
+                    w.writerow(row)
                     f.flush()
-                    log.info("%s %s lam %g: %d/%d solved, MIX(0.5) %.2f", name, setting, lam,
-                             solved, n, mix)
+                    log.info(
+                        "%s %s lam %g: %d/%d solved, MIX(0.5) %.2f",
+                        name,
+                        setting,
+                        lam,
+                        solved,
+                        n,
+                        mix,
+                    )
 
 
 if __name__ == "__main__":
