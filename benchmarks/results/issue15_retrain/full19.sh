@@ -2,7 +2,7 @@
 # issue 15, nineteenth session: the full paper tables with the candidate (v5o's last checkpoint,
 # calibrated by calibrate_v5o.sh) copied over src/maif/checkpoints/mfceq.pt in the working tree
 # (cp runs/s19/v5o_cal2.pt src/maif/checkpoints/mfceq.pt; restored by git checkout afterwards)
-cd /work/main
+cd "$(git rev-parse --show-toplevel)"
 export OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1
 P0="taskset -c 0 python3 benchmarks/paper_tables.py --workers 1 --out benchmarks/results/full"
 P1="taskset -c 1 python3 benchmarks/paper_tables.py --workers 1 --out benchmarks/results/full"
