@@ -979,7 +979,21 @@ def machine() -> str:
     )
 
 
-def git_revision() -> str:
+def git_revision(outputs: tuple[Path | None, ...] = ()) -> str:
+    """The short revision of ``REPO``, with ``(uncommitted changes)`` when a tracked file differs
+    from it, apart from ``outputs`` (this run's ``--out`` and ``--json``: a rerun over committed
+    result files is not a change of the code that makes them)."""
+    exclude = []
+    for path in outputs:
+        if path is None:
+            continue
+        try:
+            rel = Path(path).resolve().relative_to(REPO.resolve())
+        except ValueError:  # outside the repository
+            continue
+        if rel == Path("."):  # the whole tree is no output of its own
+            continue
+        exclude.append(f":(exclude){rel.as_posix()}")
     try:
         rev = subprocess.run(
             ["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"],
@@ -988,7 +1002,8 @@ def git_revision() -> str:
             check=True,
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "-C", str(REPO), "status", "--porcelain", "--untracked-files=no"],
+            ["git", "-C", str(REPO), "status", "--porcelain", "--untracked-files=no", "--", "."]
+            + exclude,
             capture_output=True,
             text=True,
             check=True,
@@ -1815,7 +1830,7 @@ def main(argv: list[str] | None = None) -> int:
         ]
     )
     args.machine = machine()
-    args.revision = git_revision()
+    args.revision = git_revision((args.out, args.json))
     args.row_cache = (
         None
         if args.no_results_cache

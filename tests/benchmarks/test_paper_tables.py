@@ -352,3 +352,28 @@ def test_tables_give_each_row_its_paired_mix_gap_to_swarm(tmp_path, monkeypatch)
         "SPP": "6.67 [4.00, 9.00] (3)",  # (4, 7, 9)
         "SWARM": "-",
     }
+
+
+def test_the_revision_line_ignores_the_runs_own_result_files(tmp_path, monkeypatch):
+    import subprocess
+
+    repo = tmp_path / "repo"
+    (repo / "results").mkdir(parents=True)
+    (repo / "code.py").write_text("a = 1\n")
+    (repo / "results" / "paper_table2.md").write_text("old\n")
+    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run([*git, "init", "-q"], check=True)
+    subprocess.run([*git, "add", "."], check=True)
+    subprocess.run([*git, "commit", "-qm", "init"], check=True)
+    monkeypatch.setattr(pt, "REPO", repo)
+    clean = pt.git_revision()
+    assert clean != "unknown" and "uncommitted" not in clean
+    # rewriting the committed result files of --out (or --json) is not a change of the code
+    (repo / "results" / "paper_table2.md").write_text("new\n")
+    assert "uncommitted" in pt.git_revision()
+    assert pt.git_revision((repo / "results", None)) == clean
+    assert pt.git_revision((tmp_path / "elsewhere", repo / "results")) == clean
+    # a changed source file still is
+    (repo / "code.py").write_text("a = 2\n")
+    assert pt.git_revision((repo / "results",)) == clean + " (uncommitted changes)"
+    assert "uncommitted" in pt.git_revision((repo,))  # --out at the root excludes nothing
