@@ -14,3 +14,11 @@ for L in 32 48 64; do
   [ -d sets/jam/L${L}_M30 ] || $T python3 benchmarks/results/issue15_retrain/jam_starts.py \
     benchmarks/results/issue15_retrain/v5d_2255.pt sets/jamsrc/L${L}_M30 sets/jam/L${L}_M30
 done
+# held-out jams (no leg trains on them): 200 new instances per map size, seeds 2601-2603
+seed=2600
+for L in 32 48 64; do
+  seed=$((seed + 1))
+  [ -d sets/jamsrc_val/L${L}_M30 ] || $T maif generate map_size=$L formation_size=9 agents=30 num=200 seed=$seed out=sets/jamsrc_val/L${L}_M30
+  [ -d sets/jam_val/L${L}_M30 ] || $T python3 benchmarks/results/issue15_retrain/jam_starts.py \
+    benchmarks/results/issue15_retrain/v5d_2255.pt sets/jamsrc_val/L${L}_M30 sets/jam_val/L${L}_M30
+done
