@@ -117,7 +117,7 @@ class InstancePool:
                 f"{self.source} holds instances of {self.num_agents} agents, asked for {num_agents}"
             )
         idx = torch.randint(len(self), (n,), generator=self.rng)
-        return self.instances[idx].clone()
+        return self.instances[idx]  # indexing by a tensor copies
 
     def __repr__(self) -> str:
         return f"InstancePool({self.source}, {len(self)} instances of {self.num_agents} agents)"

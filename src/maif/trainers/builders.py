@@ -14,7 +14,6 @@ Example:
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import logging
 import os
@@ -206,8 +205,7 @@ def check_instance_sets(level: LevelConfig) -> None:
                 f"curriculum instance set {path} holds instances of {pool.num_agents} agents, "
                 f"but the level's team sizes are {list(level.team_sizes)}"
             )
-    for M in level.team_sizes:
-        _level_pools(dataclasses.replace(level, num_agents=M))
+        _check_pool(path, pool, level)
 
 
 def _level_pools(level: LevelConfig) -> list[InstancePool]:
@@ -215,21 +213,24 @@ def _level_pools(level: LevelConfig) -> list[InstancePool]:
     pools = []
     for path in level.instance_sets:
         pool = InstancePool(path)
-        if pool.num_agents not in level.team_sizes:
-            continue
-        if pool.dynamic:
-            raise ValueError(
-                f"curriculum instance set {path} is dynamic (goals_switch): a level draws its "
-                "dynamic formations from the generator (dynamic=); give static sets"
-            )
-        if pool.map_size > level.max_map_size:
-            raise ValueError(
-                f"curriculum instance set {path} has {pool.map_size}x{pool.map_size} maps, larger "
-                f"than the level's largest map_size {level.max_map_size}: the env's map is the "
-                "level's largest, so add that size to map_size"
-            )
-        pools.append(pool)
+        if pool.num_agents in level.team_sizes:
+            _check_pool(path, pool, level)
+            pools.append(pool)
     return pools
+
+
+def _check_pool(path, pool: InstancePool, level: LevelConfig) -> None:
+    if pool.dynamic:
+        raise ValueError(
+            f"curriculum instance set {path} is dynamic (goals_switch): a level draws its "
+            "dynamic formations from the generator (dynamic=); give static sets"
+        )
+    if pool.map_size > level.max_map_size:
+        raise ValueError(
+            f"curriculum instance set {path} has {pool.map_size}x{pool.map_size} maps, larger "
+            f"than the level's largest map_size {level.max_map_size}: the env's map is the "
+            "level's largest, so add that size to map_size"
+        )
 
 
 def make_env(
